@@ -1,0 +1,3 @@
+# PointRCNN on the confidence-augmented pseudo-LiDAR clouds.
+name: pointrcnn
+use_confidence: true

@@ -1,0 +1,544 @@
+"""zarr store conventions: the contract between stages.
+
+Every stage output is one zarr v3 store (a directory ``*.zarr``) laid out as::
+
+    STORE.zarr/                     root attrs: schema, version, producer, splits {split: [frame ids]}
+      <split>/                      one group per split (train, val, test), attrs: frame_ids
+        image_shape   (N, 2) int32  true (H, W) of each frame's maps, pixels   [present when maps exist]
+        <map>         (N, Hmax, Wmax[, C])  per-frame map, zero-padded to the largest frame of the split
+        <frame>       (N, ...)      fixed-size per-frame record
+        <ragged>/offsets (N + 1,) int64, <ragged>/<column> (M, ...)  rows of frame i are offsets[i]:offsets[i+1]
+
+Chunks hold one frame (maps) or a block of rows (ragged, per-frame records) and are grouped into
+shards of about ``shard_bytes`` uncompressed, so a store of thousands of frames is tens of files (DVC
+hashes every file). Writers stream frames in order and keep at most one shard per array in memory.
+A writer builds the store at a hidden temporary path and renames it into place on success, so a killed
+stage never leaves a half store at the declared path.
+
+The schemas of every store used by any stage are declared once, at the bottom of this module, with
+each array's shape, dtype, units and frame.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal
+
+import numpy as np
+import zarr
+
+DEFAULT_SHARD_BYTES = 256 * 2**20
+_RAGGED_CHUNK_ROWS = 1 << 16
+
+
+class StoreError(ValueError):
+    """A store is missing, of the wrong schema/version, or written against its schema."""
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column of a ragged array: ``(M, *trailing)`` of ``dtype``."""
+
+    name: str
+    dtype: str
+    trailing: tuple[int, ...]
+    units: str
+    doc: str
+
+
+@dataclass(frozen=True)
+class ArraySpec:
+    """One array of a schema.
+
+    ``kind``: ``"map"`` (per-frame image-aligned map, (N, H, W, *trailing), padded), ``"frame"``
+    (fixed-size per-frame record (N, *trailing)) or ``"ragged"`` (variable rows per frame, one or more
+    ``columns`` sharing ``offsets``). ``frame`` names the coordinate frame ("image", "rect", "velo",
+    "-" when none applies).
+    """
+
+    name: str
+    kind: Literal["map", "frame", "ragged"]
+    dtype: str = ""
+    trailing: tuple[int, ...] = ()
+    units: str = "-"
+    frame: str = "-"
+    doc: str = ""
+    columns: tuple[Column, ...] = ()
+    optional: bool = False
+    fill: float = 0
+
+    def describe(self) -> str:
+        if self.kind == "ragged":
+            cols = ", ".join(f"{c.name} (M, {', '.join(map(str, c.trailing)) or '-'}) {c.dtype} [{c.units}]"
+                             for c in self.columns)  # fmt: skip
+            return f"{self.name}: ragged; {cols}; frame {self.frame}. {self.doc}"
+        lead = "(N, H, W" if self.kind == "map" else "(N"
+        shape = lead + "".join(f", {t}" for t in self.trailing) + ")"
+        return f"{self.name}: {shape} {self.dtype} [{self.units}] frame {self.frame}. {self.doc}"
+
+
+@dataclass(frozen=True)
+class StoreSchema:
+    """A named, versioned set of arrays that one stage writes and later stages read."""
+
+    name: str
+    version: int
+    arrays: tuple[ArraySpec, ...]
+    doc: str = ""
+
+    def spec(self, name: str) -> ArraySpec:
+        for a in self.arrays:
+            if a.name == name:
+                return a
+        raise StoreError(f"schema {self.name!r} has no array {name!r}; it has {[a.name for a in self.arrays]}")
+
+    @property
+    def has_maps(self) -> bool:
+        return any(a.kind == "map" for a in self.arrays)
+
+
+# --------------------------------------------------------------------------------------------------
+# writing
+
+
+@dataclass
+class _Buffer:
+    """Rows waiting to be written as one shard: ``start`` is the first row index of ``rows``."""
+
+    start: int = 0
+    rows: list[np.ndarray] = field(default_factory=list)
+    n: int = 0
+
+
+class SplitWriter:
+    """Streams the frames of one split, in order, into the arrays of a schema."""
+
+    def __init__(self, group: zarr.Group, schema: StoreSchema, frame_ids: list[str],
+                 map_shape: tuple[int, int] | None, shard_bytes: int) -> None:  # fmt: skip
+        if schema.has_maps and map_shape is None:
+            raise StoreError(f"schema {schema.name!r} has maps: map_shape (Hmax, Wmax) is required")
+        self.group = group
+        self.schema = schema
+        self.frame_ids = list(frame_ids)
+        self.map_shape = map_shape
+        self.shard_bytes = shard_bytes
+        self.next_index = 0
+        self.written: set[str] = set()
+        self.arrays: dict[str, Any] = {}
+        self.buffers: dict[str, _Buffer] = {}
+        self.shard_rows: dict[str, int] = {}
+        self.offsets: dict[str, list[int]] = {}
+        n = len(self.frame_ids)
+        if schema.has_maps:
+            self._create("image_shape", (n, 2), "int32", (min(max(n, 1), 65536), 2), 0)
+
+    def _create(self, name: str, shape: tuple[int, ...], dtype: str, chunk: tuple[int, ...], fill: float) -> None:
+        row_bytes = int(np.prod(chunk[1:], dtype=np.int64)) * np.dtype(dtype).itemsize
+        per_shard = max(1, self.shard_bytes // max(row_bytes * chunk[0], 1)) * chunk[0]
+        if shape[0] > 0:
+            per_shard = min(per_shard, -(-shape[0] // chunk[0]) * chunk[0])
+        shards = (per_shard, *chunk[1:])
+        self.arrays[name] = self.group.create_array(
+            name, shape=shape, chunks=chunk, shards=shards, dtype=dtype, fill_value=fill
+        )
+        self.buffers[name] = _Buffer()
+        self.shard_rows[name] = per_shard
+
+    def _push(self, name: str, rows: np.ndarray, final: bool = False) -> None:
+        buf = self.buffers[name]
+        if len(rows):
+            buf.rows.append(rows)
+            buf.n += len(rows)
+        while buf.n >= self.shard_rows[name] or (final and buf.n):
+            data = np.concatenate(buf.rows) if len(buf.rows) > 1 else buf.rows[0]
+            take = min(self.shard_rows[name], len(data))
+            arr = self.arrays[name]
+            end = buf.start + take
+            if end > arr.shape[0]:
+                arr.resize((end, *arr.shape[1:]))
+            arr[buf.start : end] = data[:take]
+            rest = data[take:]
+            buf.start = end
+            buf.rows = [rest] if len(rest) else []
+            buf.n = len(rest)
+
+    def _ensure(self, spec: ArraySpec, value: Any) -> None:
+        n = len(self.frame_ids)
+        if spec.name in self.arrays or (spec.kind == "ragged" and spec.name in self.offsets):
+            return
+        if spec.kind == "map":
+            assert self.map_shape is not None
+            shape = (n, *self.map_shape, *spec.trailing)
+            self._create(spec.name, shape, spec.dtype, (1, *shape[1:]), spec.fill)
+        elif spec.kind == "frame":
+            shape = (n, *spec.trailing)
+            self._create(spec.name, shape, spec.dtype, (min(max(n, 1), 4096), *spec.trailing), spec.fill)
+        else:
+            for col in spec.columns:
+                self._create(f"{spec.name}/{col.name}", (0, *col.trailing), col.dtype,
+                             (_RAGGED_CHUNK_ROWS, *col.trailing), 0)  # fmt: skip
+            self.offsets[spec.name] = [0]
+
+    def write(self, index: int, **values: Any) -> None:
+        """Write frame ``index`` (must be the next frame). Keyword per array name of the schema.
+
+        Maps are (H, W, *trailing) at the frame's true size (all maps of a frame must agree; the size
+        is recorded in ``image_shape``); frame records are ``trailing``-shaped; ragged arrays take an
+        (M, *trailing) array (single column) or a dict of columns.
+        """
+        if index != self.next_index:
+            raise StoreError(f"frames must be written in order: expected index {self.next_index}, got {index}")
+        if index >= len(self.frame_ids):
+            raise StoreError(f"index {index} out of range for {len(self.frame_ids)} frames")
+        frame = self.frame_ids[index]
+        names = set(values)
+        if index > 0 and names != self.written:
+            raise StoreError(f"frame {frame}: arrays {sorted(names ^ self.written)} written for some frames only")
+        self.written = names
+        hw: tuple[int, int] | None = None
+        for name, value in values.items():
+            spec = self.schema.spec(name)
+            self._ensure(spec, value)
+            if spec.kind == "map":
+                hw = self._write_map(spec, frame, np.asarray(value), hw)
+            elif spec.kind == "frame":
+                v = np.asarray(value, dtype=spec.dtype)
+                if v.shape != spec.trailing:
+                    raise StoreError(f"frame {frame}: {name} must have shape {spec.trailing}, got {v.shape}")
+                self._push(name, v[None])
+            else:
+                self._write_ragged(spec, frame, value)
+        if self.schema.has_maps:
+            if hw is None:
+                raise StoreError(f"frame {frame}: schema {self.schema.name!r} needs its maps written")
+            self._push("image_shape", np.array([hw], dtype=np.int32))
+        self.next_index += 1
+
+    def _write_map(self, spec: ArraySpec, frame: str, v: np.ndarray,
+                   hw: tuple[int, int] | None) -> tuple[int, int]:  # fmt: skip
+        assert self.map_shape is not None
+        if v.ndim != 2 + len(spec.trailing) or v.shape[2:] != spec.trailing:
+            raise StoreError(f"frame {frame}: map {spec.name} must be (H, W{''.join(f', {t}' for t in spec.trailing)}),"
+                             f" got {v.shape}")  # fmt: skip
+        h, w = v.shape[:2]
+        if hw is not None and (h, w) != hw:
+            raise StoreError(f"frame {frame}: map {spec.name} is {h}x{w} but other maps of the frame are {hw}")
+        if h > self.map_shape[0] or w > self.map_shape[1]:
+            raise StoreError(f"frame {frame}: map {spec.name} {h}x{w} exceeds the store's {self.map_shape}")
+        padded = np.full((1, *self.map_shape, *spec.trailing), spec.fill, dtype=spec.dtype)
+        padded[0, :h, :w] = v
+        self._push(spec.name, padded)
+        return (h, w)
+
+    def _write_ragged(self, spec: ArraySpec, frame: str, value: Any) -> None:
+        cols = value if isinstance(value, dict) else {spec.columns[0].name: value}
+        if set(cols) != {c.name for c in spec.columns}:
+            raise StoreError(f"frame {frame}: {spec.name} needs columns {[c.name for c in spec.columns]}")
+        m: int | None = None
+        for col in spec.columns:
+            v = np.asarray(cols[col.name], dtype=col.dtype)
+            if v.shape[1:] != col.trailing:
+                raise StoreError(f"frame {frame}: {spec.name}/{col.name} rows must be {col.trailing}, got {v.shape}")
+            if m is not None and len(v) != m:
+                raise StoreError(f"frame {frame}: {spec.name} columns have different row counts")
+            m = len(v)
+            self._push(f"{spec.name}/{col.name}", v)
+        off = self.offsets[spec.name]
+        off.append(off[-1] + (m or 0))
+
+    def close(self) -> None:
+        if self.next_index != len(self.frame_ids):
+            raise StoreError(f"only {self.next_index} of {len(self.frame_ids)} frames were written")
+        for spec in self.schema.arrays:
+            if spec.name not in self.written and not spec.optional and self.frame_ids:
+                raise StoreError(f"required array {spec.name!r} of schema {self.schema.name!r} was not written")
+        for name in list(self.buffers):
+            self._push(name, np.zeros((0,)), final=True)
+        for name, off in self.offsets.items():
+            self.group.create_array(f"{name}/offsets", data=np.asarray(off, dtype=np.int64),
+                                    chunks=(max(len(off), 1),))  # fmt: skip
+        self.group.attrs["frame_ids"] = self.frame_ids
+
+
+class StoreWriter:
+    """Context manager that builds a store at a temporary path and renames it into place on success.
+
+    >>> with StoreWriter("data/derived/frames.zarr", FRAMES, producer="ingest") as store:
+    ...     split = store.split("train", frame_ids, map_shape=(376, 1242))
+    ...     for i, frame in enumerate(frames):
+    ...         split.write(i, left=..., right=..., calib=...)
+    """
+
+    def __init__(self, path: str | Path, schema: StoreSchema, producer: str,
+                 attrs: dict[str, Any] | None = None, shard_bytes: int = DEFAULT_SHARD_BYTES) -> None:  # fmt: skip
+        self.path = Path(path)
+        self.schema = schema
+        self.producer = producer
+        self.attrs = dict(attrs or {})
+        self.shard_bytes = shard_bytes
+        self.tmp = self.path.parent / f".{self.path.name}.tmp-{os.getpid()}"
+        self.splits: dict[str, SplitWriter] = {}
+        self.root: zarr.Group | None = None
+
+    def __enter__(self) -> "StoreWriter":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        _remove_stale_temporaries(self.path)
+        if self.tmp.exists():
+            shutil.rmtree(self.tmp)
+        self.root = zarr.open_group(str(self.tmp), mode="w")
+        return self
+
+    def split(self, name: str, frame_ids: list[str], map_shape: tuple[int, int] | None = None) -> SplitWriter:
+        """Start the group of split ``name`` with ``frame_ids``; maps are padded to ``map_shape``."""
+        assert self.root is not None, "use StoreWriter as a context manager"
+        if name in self.splits:
+            raise StoreError(f"split {name!r} written twice")
+        writer = SplitWriter(self.root.create_group(name), self.schema, frame_ids, map_shape, self.shard_bytes)
+        self.splits[name] = writer
+        return writer
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:  # fmt: skip
+        if exc_type is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            return
+        try:
+            assert self.root is not None
+            for split in self.splits.values():
+                split.close()
+            self.root.attrs.update({
+                **self.attrs,
+                "schema": self.schema.name,
+                "version": self.schema.version,
+                "producer": self.producer,
+                "splits": {name: s.frame_ids for name, s in self.splits.items()},
+            })  # fmt: skip
+            consolidate(self.tmp)
+        except BaseException:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            raise
+        _replace_dir(self.tmp, self.path)
+
+
+def consolidate(path: str | Path) -> None:
+    """Write consolidated metadata (one read opens the whole store)."""
+    with warnings.catch_warnings():
+        # zarr warns that consolidated metadata is not part of the v3 spec yet; we read it with zarr only.
+        warnings.filterwarnings("ignore", message="Consolidated metadata", category=UserWarning)
+        zarr.consolidate_metadata(str(path))
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    """Delete temporaries of ``path`` left by writers that were killed (their process is gone)."""
+    for tmp in path.parent.glob(f".{path.name}.tmp-*"):
+        try:
+            pid = int(tmp.name.rsplit("-", 1)[1])
+            os.kill(pid, 0)
+        except (ValueError, ProcessLookupError):
+            shutil.rmtree(tmp, ignore_errors=True)
+        except PermissionError:
+            pass  # a live process of another user
+
+
+def _replace_dir(src: Path, dst: Path) -> None:
+    """Move directory ``src`` to ``dst``, replacing an existing ``dst`` only once ``src`` is complete."""
+    old = dst.parent / f".{dst.name}.old-{os.getpid()}"
+    if dst.exists() or dst.is_symlink():
+        os.replace(dst, old)
+    os.replace(src, dst)
+    if old.exists() or old.is_symlink():
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old)
+        else:
+            old.unlink()
+
+
+# --------------------------------------------------------------------------------------------------
+# reading
+
+
+class SplitReader:
+    """Random access to the frames of one split of a store."""
+
+    def __init__(self, group: zarr.Group, schema: StoreSchema, split: str, path: Path) -> None:
+        self.group = group
+        self.schema = schema
+        self.split = split
+        self.path = path
+        self.frame_ids: list[str] = list(group.attrs["frame_ids"])  # type: ignore[arg-type]
+        self._cache: dict[str, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return len(self.frame_ids)
+
+    def has(self, name: str) -> bool:
+        spec = self.schema.spec(name)
+        key = f"{name}/offsets" if spec.kind == "ragged" else name
+        return key in self.group
+
+    def _small(self, key: str) -> np.ndarray:
+        if key not in self._cache:
+            self._cache[key] = np.asarray(self.group[key][...])
+        return self._cache[key]
+
+    def image_shape(self, index: int) -> tuple[int, int]:
+        h, w = self._small("image_shape")[index]
+        return int(h), int(w)
+
+    def map(self, name: str, index: int) -> np.ndarray:
+        """Frame ``index`` of map ``name`` cropped to its true (H, W[, C])."""
+        self._expect(name, "map")
+        h, w = self.image_shape(index)
+        return np.asarray(self.group[name][index, :h, :w])
+
+    def frame(self, name: str, index: int) -> np.ndarray:
+        """Frame ``index`` of per-frame record ``name``."""
+        self._expect(name, "frame")
+        return self._small(name)[index]
+
+    def all_frames(self, name: str) -> np.ndarray:
+        """(N, ...) all per-frame records of ``name``."""
+        self._expect(name, "frame")
+        return self._small(name)
+
+    def ragged(self, name: str, index: int, column: str | None = None) -> np.ndarray:
+        """Rows of frame ``index`` of ragged array ``name`` (its first column unless ``column``)."""
+        spec = self._expect(name, "ragged")
+        col = column or spec.columns[0].name
+        off = self._small(f"{name}/offsets")
+        return np.asarray(self.group[f"{name}/{col}"][int(off[index]) : int(off[index + 1])])
+
+    def offsets(self, name: str) -> np.ndarray:
+        self._expect(name, "ragged")
+        return self._small(f"{name}/offsets")
+
+    def _expect(self, name: str, kind: str) -> ArraySpec:
+        spec = self.schema.spec(name)
+        if spec.kind != kind:
+            raise StoreError(f"{name} is a {spec.kind} array, not a {kind}")
+        if not self.has(name):
+            raise StoreError(f"{self.path}: split {self.split!r} has no array {name!r}")
+        return spec
+
+
+class StoreReader:
+    """Opens a store, checking its schema name and version."""
+
+    def __init__(self, path: str | Path, schema: StoreSchema) -> None:
+        self.path = Path(path)
+        if not (self.path / "zarr.json").is_file():
+            raise StoreError(f"{self.path}: no zarr store here (did the producing stage run?)")
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Consolidated metadata", category=UserWarning)
+                self.root = zarr.open_consolidated(str(self.path), mode="r")
+        except Exception as exc:  # zarr raises several types for a damaged store; report them as one
+            raise StoreError(f"{self.path}: cannot open store: {exc}") from exc
+        attrs = dict(self.root.attrs)
+        if attrs.get("schema") != schema.name:
+            raise StoreError(f"{self.path}: schema is {attrs.get('schema')!r}, expected {schema.name!r}")
+        if attrs.get("version") != schema.version:
+            raise StoreError(
+                f"{self.path}: schema {schema.name!r} version {attrs.get('version')} but this code reads "
+                f"version {schema.version}; re-run the producing stage ({attrs.get('producer')})"
+            )
+        self.schema = schema
+        self.attrs = attrs
+        self.producer: str = str(attrs["producer"])
+        self.split_ids: dict[str, list[str]] = {k: list(v) for k, v in attrs["splits"].items()}
+
+    @property
+    def splits(self) -> list[str]:
+        return list(self.split_ids)
+
+    def split(self, name: str) -> SplitReader:
+        if name not in self.split_ids:
+            raise StoreError(f"{self.path}: no split {name!r}; it has {self.splits}")
+        group = self.root[name]
+        assert isinstance(group, zarr.Group)
+        return SplitReader(group, self.schema, name, self.path)
+
+
+def count_files(path: str | Path) -> int:
+    """Number of files under a store directory (what DVC has to hash)."""
+    return sum(len(files) for _, _, files in os.walk(path))
+
+
+def schema_table(schema: StoreSchema) -> str:
+    """Human-readable description of a schema's arrays (for docs and ``--help``)."""
+    return "\n".join([f"{schema.name} v{schema.version}: {schema.doc}", *("  " + a.describe() for a in schema.arrays)])
+
+
+# --------------------------------------------------------------------------------------------------
+# schemas: every array exchanged between stages, declared once
+
+LABEL_COLUMNS = (
+    Column("values", "float32", (14,), "mixed",
+           "KITTI label fields 1..14 in file order: truncated, occluded, alpha (rad), bbox l/t/r/b (px), "
+           "h, w, l (m), x, y, z (m, rect frame, bottom centre), rotation_y (rad)"),
+    Column("type", "uint8", (), "-", "class index into the root attribute 'classes'"),
+)  # fmt: skip
+
+FRAMES = StoreSchema(
+    name="frames",
+    version=1,
+    doc="Ingested KITTI object frames (written by stage ingest).",
+    arrays=(
+        ArraySpec("left", "map", "uint8", (3,), "RGB", "image", "left colour image (image_2)"),
+        ArraySpec("right", "map", "uint8", (3,), "RGB", "image", "right colour image (image_3)"),
+        ArraySpec("calib", "frame", "float64", (81,), "px / m", "-",
+                  "Calibration.as_array(): P0..P3, R0_rect, Tr_velo_to_cam, Tr_imu_to_velo"),
+        ArraySpec("lidar", "ragged", frame="rect", doc="Velodyne scan converted to the rect frame",
+                  columns=(Column("values", "float32", (4,), "m, -", "x, y, z (rect frame, m), reflectance"),)),
+        ArraySpec("labels", "ragged", frame="rect", doc="KITTI labels (absent for the test split)",
+                  columns=LABEL_COLUMNS, optional=True),
+        ArraySpec("plane", "frame", "float64", (4,), "m", "rect",
+                  "ground plane a x + b y + c z + d = 0, unit normal up (b < 0); NaN when unknown", optional=True),
+        ArraySpec("semantic", "map", "uint8", (), "class id", "image",
+                  "Cityscapes train-id label map of the left image (255 = unlabelled)", optional=True),
+    ),
+)  # fmt: skip
+
+DEPTH_GT = StoreSchema(
+    name="depth_gt",
+    version=1,
+    doc="LiDAR depth ground truth in the left image (written by stage depth_gt).",
+    arrays=(
+        ArraySpec("sparse", "map", "float32", (), "m", "image", "projected LiDAR depth, nearest point per pixel, 0 = none"),
+        ArraySpec("dense", "map", "float32", (), "m", "image", "IP-Basic completed depth, 0 = unfilled"),
+        ArraySpec("disparity", "map", "float32", (), "px", "image", "f_u * b / dense, 0 = invalid"),
+        ArraySpec("valid", "map", "bool", (), "-", "image", "dense > 0"),
+    ),
+)  # fmt: skip
+
+MASKS = StoreSchema(
+    name="masks",
+    version=1,
+    doc="Instance masks of the left image (GT projection, segmentation network, or external label maps).",
+    arrays=(
+        ArraySpec("instance", "map", "uint16", (), "instance id", "image",
+                  "0 = background; id k > 0 is row k - 1 of the frame's 'instances' table"),
+        ArraySpec("instances", "ragged", frame="-", doc="per-instance table of the frame",
+                  columns=(Column("type", "uint8", (), "-", "class index into the root attribute 'classes'"),
+                           Column("label_index", "int32", (), "-", "row of the frame's labels, -1 if none"),
+                           Column("score", "float32", (), "-", "mask confidence (1 for GT masks)"))),
+    ),
+)  # fmt: skip
+
+DISPARITY = StoreSchema(
+    name="disparity",
+    version=1,
+    doc="Stereo network output at full resolution (written by stage infer_stereo).",
+    arrays=(
+        ArraySpec("disparity", "map", "float32", (), "px", "image", "predicted left-image disparity, 0 = invalid"),
+        ArraySpec("confidence", "map", "float32", (), "probability", "image", "per-pixel confidence in [0, 1]"),
+        ArraySpec("seconds", "frame", "float64", (), "s", "-", "network forward time of the frame"),
+    ),
+)  # fmt: skip
+
+SCHEMAS = {s.name: s for s in (FRAMES, DEPTH_GT, MASKS, DISPARITY)}

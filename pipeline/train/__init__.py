@@ -1,0 +1,122 @@
+"""Shared training loop for every network of the pipeline: seeding, checkpoint/resume, DDP, dvclive logs.
+
+A training stage is a thin script around :func:`fit`::
+
+    from pipeline.train import MetricLogger, TrainSchedule, fit, run_maybe_distributed, save_model
+
+    def train(cfg) -> None:
+        seed_everything(cfg.seed)                      # before building the model: seeded init
+        model = build_model(**cfg.model)
+        schedule = TrainSchedule(epochs=375, batch_size=32, lr=5e-4, milestones=(125, 187, 250),
+                                 gamma=0.5, checkpoint_every=500, seed=cfg.seed)
+        result = fit(model, dataset, loss_fn, schedule, checkpoint_dir=cfg.ckpt_dir,
+                     logger=MetricLogger(cfg.live_dir), val_fn=validate, augment=augment)
+        if is_main_process():
+            save_model(cfg.model_path, result.model, meta={"config": cfg.model})
+
+    def main() -> int:
+        cfg = load_params()
+        return run_maybe_distributed(cfg.nproc, lambda: train(cfg))   # torchrun when nproc > 1
+
+Public API
+----------
+Loop (:mod:`pipeline.train.loop`)
+    ``TrainSchedule(epochs, batch_size, lr, milestones=(), gamma=0.5, checkpoint_every=0,
+    log_every=1, num_workers=0, seed=0, grad_clip=None, shuffle=True, drop_last=False,
+    deterministic=True)`` -- frozen; ``batch_size`` is the global batch, ``milestones`` epochs after
+    which the LR is multiplied by ``gamma``, ``checkpoint_every`` steps (0: epoch ends only).
+
+    ``fit(model, dataset, loss_fn, schedule, checkpoint_dir, logger=None, val_fn=None,
+    optimizer_factory=None, collate_fn=None, augment=None, device="cpu", on_step=None, resume=True,
+    restart_on_mismatch=False, find_unused_parameters=False) -> FitResult``
+
+    - ``loss_fn(model, batch) -> {"total": tensor, other: tensor | float, ...}``
+    - ``val_fn(model, epoch) -> {name: float}`` (rank 0, eval mode, no grad)
+    - ``augment(sample, rng: numpy.random.Generator) -> sample`` (keyed per epoch and sample)
+    - ``optimizer_factory(params, lr) -> Optimizer`` (default Adam); LR: ``MultiStepLR`` per epoch
+    - ``on_step(StepInfo(step, epoch, position, losses, lr))`` after each step
+    - ``FitResult(model, step, epochs_done, history, resumed_from_step, checkpoint_path)``
+
+Checkpoints and model files (:mod:`pipeline.train.checkpoint`, formats documented there)
+    ``fit`` writes ``checkpoint_dir/last.pt`` every ``checkpoint_every`` steps and at each epoch
+    end, atomically; started again with the same arguments it resumes from it and ends with bitwise
+    the same weights (CPU) as an uninterrupted run. ``save_model(path, model, meta)``,
+    ``read_model_meta(path)``, ``load_model(path, model, strict=True) -> meta``,
+    ``load_checkpoint(path, model, strict=True)`` (weights of either file kind). Any defective or
+    mismatched file raises ``CheckpointError`` (a ``ValueError`` naming the file) before the model
+    is touched.
+
+Seeding (:mod:`pipeline.train.seeding`)
+    ``seed_everything(seed)``, ``derive_seed(seed, *keys)``, ``make_generator(seed)``,
+    ``seed_worker`` (DataLoader ``worker_init_fn``), ``deterministic_mode(enabled, warn_only, cuda)``.
+
+Data order (:mod:`pipeline.train.data`)
+    ``EpochBatchSampler``, ``KeyedDataset``: an epoch's batches are a function of (seed, epoch);
+    under DDP each global batch is split over the ranks, so the effective batch is ``batch_size``.
+
+Distributed (:mod:`pipeline.train.distributed`)
+    ``run_maybe_distributed(nproc, main, target=None, master_port=None, timeout=None) -> int``,
+    ``torchrun_command``, ``inside_torchrun``, ``init_distributed(device) -> DistContext``,
+    ``distributed_context(device)`` (init for a block, barrier and teardown after),
+    ``select_device(request)``, ``is_main_process()``. Under torchrun (``WORLD_SIZE > 1``) ``fit``
+    joins the process group (gloo on CPU, NCCL on CUDA), wraps the model in
+    ``DistributedDataParallel``, and only rank 0 writes checkpoints and logs. BatchNorm statistics
+    stay per rank (no SyncBatchNorm).
+
+Logging (:mod:`pipeline.train.live`)
+    ``MetricLogger(directory)``: dvclive files only (``metrics.json``, ``plots/metrics/**.tsv``);
+    no dvc.yaml, no experiment, no Studio/network. Per step ``train/<loss>`` (window means) and
+    ``train/lr``; per epoch ``epoch``, ``lr``, ``train_epoch/<loss>``, ``val/<metric>``.
+"""
+
+from pipeline.train.checkpoint import load_checkpoint, load_model, read_model_meta, save_model
+from pipeline.train.data import EpochBatchSampler, KeyedDataset
+from pipeline.train.distributed import (
+    DistContext,
+    distributed_context,
+    init_distributed,
+    inside_torchrun,
+    is_main_process,
+    run_maybe_distributed,
+    select_device,
+    torchrun_command,
+)
+from pipeline.train.errors import CheckpointError
+from pipeline.train.live import MetricLogger
+from pipeline.train.loop import FitResult, StepInfo, TrainSchedule, fit, move_to
+from pipeline.train.seeding import (
+    derive_seed,
+    deterministic_mode,
+    make_generator,
+    seed_everything,
+    seed_worker,
+)
+
+__all__ = [
+    "CheckpointError",
+    "DistContext",
+    "EpochBatchSampler",
+    "FitResult",
+    "KeyedDataset",
+    "MetricLogger",
+    "StepInfo",
+    "TrainSchedule",
+    "derive_seed",
+    "deterministic_mode",
+    "distributed_context",
+    "fit",
+    "init_distributed",
+    "inside_torchrun",
+    "is_main_process",
+    "load_checkpoint",
+    "load_model",
+    "make_generator",
+    "move_to",
+    "read_model_meta",
+    "run_maybe_distributed",
+    "save_model",
+    "seed_everything",
+    "seed_worker",
+    "select_device",
+    "torchrun_command",
+]

@@ -1,0 +1,1 @@
+"""Thin DVC stage entry points: ``python -m stages.<name>`` reads its params section and calls ``pipeline``."""

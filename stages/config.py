@@ -1,0 +1,114 @@
+"""Typed views of ``params.yaml``: one dataclass per params section, checked at load.
+
+``params.yaml`` is the Hydra composition of ``conf/`` (``dvc exp run`` writes it). A stage loads the
+sections it reads with :func:`load_section`; an unknown key or a value of the wrong type is an error
+that names the key, before any work is done. Library dataclasses (e.g. ``SynthConfig``) are used as
+section schemas where a section maps one-to-one onto a library object, so every knob is declared once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from pipeline.synth.config import SynthConfig
+
+T = TypeVar("T")
+
+PARAMS_FILE_ENV = "CGSTEREO_PARAMS"
+
+
+class ParamsError(ValueError):
+    """params.yaml is missing, lacks a section, or a section does not match its schema."""
+
+
+@dataclass(frozen=True)
+class PathsConfig:
+    synthetic_root: str
+    frames: str
+    depth_gt: str
+    masks_gt: str
+    disparity_dir: str
+    models_dir: str
+    logs_dir: str
+    metrics_dir: str
+    plots_dir: str
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    name: str
+    root: str
+    splits: list[str]
+    synth: SynthConfig = field(default_factory=SynthConfig)
+
+
+@dataclass(frozen=True)
+class ProfileConfig:
+    name: str
+    workers: int
+    shard_mb: int
+    stereo_groups: list[str]
+
+
+def params_path(explicit: str | Path | None = None) -> Path:
+    """The params file: ``explicit``, else ``$CGSTEREO_PARAMS``, else ``params.yaml`` in the working dir."""
+    return Path(explicit or os.environ.get(PARAMS_FILE_ENV) or "params.yaml")
+
+
+def read_params(path: str | Path | None = None) -> dict[str, Any]:
+    """Read the whole params file as a plain dict."""
+    p = params_path(path)
+    if not p.is_file():
+        raise ParamsError(f"{p}: params file not found (run from the project root, or `dvc exp run`)")
+    data = yaml.safe_load(p.read_text())
+    if not isinstance(data, dict):
+        raise ParamsError(f"{p}: expected a mapping at the top level")
+    return data
+
+
+def load_section(params: dict[str, Any], key: str, schema: type[T]) -> T:
+    """Load ``params[key]`` (a dotted key, e.g. ``"data"`` or ``"stereo.loss"``) into dataclass ``schema``.
+
+    Raises :class:`ParamsError` naming the key on a missing section, an unknown key, a missing
+    required value, or a value of the wrong type.
+    """
+    node: Any = params
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise ParamsError(f"params.yaml has no section {key!r}")
+        node = node[part]
+    try:
+        base = OmegaConf.structured(schema)
+        _writable(base)  # frozen dataclasses give read-only nodes; the merge must write into them
+        merged = OmegaConf.merge(base, node)
+        obj = OmegaConf.to_object(merged)
+    except OmegaConfBaseException as exc:
+        where = f"{key}.{exc.full_key}" if getattr(exc, "full_key", None) else key
+        msg = getattr(exc, "msg", None) or str(exc)
+        raise ParamsError(f"params key '{where}' does not match {schema.__name__}: {msg}") from None
+    assert isinstance(obj, schema)
+    return obj
+
+
+def _writable(node: Any) -> None:
+    OmegaConf.set_readonly(node, False)
+    if isinstance(node, DictConfig):
+        for key in node:
+            child = node._get_node(key)
+            if isinstance(child, (DictConfig, ListConfig)):
+                _writable(child)
+
+
+def stage_parser(description: str) -> argparse.ArgumentParser:
+    """The command line every stage accepts: ``--params`` (default params.yaml)."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--params", default=None, help="params file (default: $CGSTEREO_PARAMS or params.yaml)")
+    return parser

@@ -1,0 +1,37 @@
+"""Stage synthesize: generate the embedded synthetic KITTI-format dataset into ``paths.synthetic_root``.
+
+    python -m stages.synthesize        # reads params.yaml: data.name, data.synth, profile.workers
+
+With ``data=kitti`` the synthetic data is not needed: the stage writes only a note into its output
+directory (DVC needs the declared output to exist) and the pipeline reads the real root instead.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from pipeline.synth import synthesize
+from stages.config import DataConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = stage_parser(__doc__ or "").parse_args(argv)
+    params = read_params(args.params)
+    data = load_section(params, "data", DataConfig)
+    paths = load_section(params, "paths", PathsConfig)
+    profile = load_section(params, "profile", ProfileConfig)
+    out = Path(paths.synthetic_root)
+    if data.name != "synthetic":
+        shutil.rmtree(out, ignore_errors=True)
+        out.mkdir(parents=True)
+        (out / "NOT_USED.txt").write_text(f"data={data.name}: the pipeline reads {data.root}\n")
+        print(f"data={data.name}: no synthetic data generated")
+        return
+    summary = synthesize(out, data.synth, workers=profile.workers, progress=True)
+    print(json.dumps(summary, indent=2, default=str))
+
+
+if __name__ == "__main__":
+    main()
