@@ -29,3 +29,26 @@ paths:
 class_groups:
   car: [Car]
   ped_cyc: [Pedestrian, Cyclist]
+
+# Depth ground truth (stage depth_gt): LiDAR projected into the left image, completed by IP-Basic
+# (Ku, Harakeh, Waslander 2018) with its published option names and defaults.
+depth_gt:
+  method: multiscale      # fast | multiscale
+  min_depth: 0.1          # metres; points at or behind this depth are dropped before projection
+  fast:
+    max_depth: 100.0
+    custom_kernel: DIAMOND_KERNEL_5
+    extrapolate: false
+    blur_type: bilateral  # bilateral | gaussian
+  multiscale:
+    max_depth: 100.0
+    dilation_kernel_far: CROSS_KERNEL_3
+    dilation_kernel_med: CROSS_KERNEL_5
+    dilation_kernel_near: CROSS_KERNEL_7
+    extrapolate: false
+    blur_type: bilateral
+
+# Ground-truth instance masks (stage mask_gt), MonoPSR-style: points of the completed depth inside
+# per-class inflated 3D boxes (factors in pipeline/masks/gt.py), bottom lifted to keep road points out.
+mask_gt:
+  lift: 0.05              # metres

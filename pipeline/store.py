@@ -108,11 +108,16 @@ class StoreSchema:
 
 @dataclass
 class _Buffer:
-    """Rows waiting to be written as one shard: ``start`` is the first row index of ``rows``."""
+    """Rows waiting to be written as one shard: ``start`` is the first row index of the buffer.
+
+    Maps fill a preallocated ``block`` of one shard in place (no per-frame copies); ragged columns
+    collect ``rows`` of varying length.
+    """
 
     start: int = 0
     rows: list[np.ndarray] = field(default_factory=list)
     n: int = 0
+    block: np.ndarray | None = None
 
 
 class SplitWriter:
@@ -166,6 +171,28 @@ class SplitWriter:
             buf.start = end
             buf.rows = [rest] if len(rest) else []
             buf.n = len(rest)
+
+    def _push_map(self, name: str, value: np.ndarray, fill: float) -> None:
+        buf = self.buffers[name]
+        arr = self.arrays[name]
+        if buf.block is None:
+            buf.block = np.empty((self.shard_rows[name], *arr.shape[1:]), dtype=arr.dtype)
+        slot = buf.block[buf.n]
+        h, w = value.shape[:2]
+        if (h, w) != slot.shape[:2]:
+            slot[...] = fill
+        slot[:h, :w] = value
+        buf.n += 1
+        if buf.n == len(buf.block):
+            self._flush_block(name)
+
+    def _flush_block(self, name: str) -> None:
+        buf = self.buffers[name]
+        if buf.block is None or buf.n == 0:
+            return
+        self.arrays[name][buf.start : buf.start + buf.n] = buf.block[: buf.n]
+        buf.start += buf.n
+        buf.n = 0
 
     def _ensure(self, spec: ArraySpec, value: Any) -> None:
         n = len(self.frame_ids)
@@ -230,9 +257,7 @@ class SplitWriter:
             raise StoreError(f"frame {frame}: map {spec.name} is {h}x{w} but other maps of the frame are {hw}")
         if h > self.map_shape[0] or w > self.map_shape[1]:
             raise StoreError(f"frame {frame}: map {spec.name} {h}x{w} exceeds the store's {self.map_shape}")
-        padded = np.full((1, *self.map_shape, *spec.trailing), spec.fill, dtype=spec.dtype)
-        padded[0, :h, :w] = v
-        self._push(spec.name, padded)
+        self._push_map(spec.name, v, spec.fill)
         return (h, w)
 
     def _write_ragged(self, spec: ArraySpec, frame: str, value: Any) -> None:
@@ -257,8 +282,12 @@ class SplitWriter:
         for spec in self.schema.arrays:
             if spec.name not in self.written and not spec.optional and self.frame_ids:
                 raise StoreError(f"required array {spec.name!r} of schema {self.schema.name!r} was not written")
-        for name in list(self.buffers):
-            self._push(name, np.zeros((0,)), final=True)
+        for name, buf in self.buffers.items():
+            if buf.block is not None:
+                self._flush_block(name)
+                buf.block = None
+            else:
+                self._push(name, np.zeros((0,)), final=True)
         for name, off in self.offsets.items():
             self.group.create_array(f"{name}/offsets", data=np.asarray(off, dtype=np.int64),
                                     chunks=(max(len(off), 1),))  # fmt: skip

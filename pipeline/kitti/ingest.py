@@ -17,13 +17,10 @@ import numpy as np
 from tqdm import tqdm
 
 from pipeline.kitti.frame import KittiFrame, read_frame, stereo_pair_size
-from pipeline.kitti.labels import CLASSES, Labels
+from pipeline.kitti.labels import CLASSES, labels_to_columns
 from pipeline.kitti.layout import KittiRoot, check_split_files, read_split
 from pipeline.parallel import ordered_map
 from pipeline.store import DEFAULT_SHARD_BYTES, FRAMES, StoreWriter, count_files
-
-CLASS_INDEX = {name: i for i, name in enumerate(CLASSES)}
-
 
 @dataclass(frozen=True)
 class _Job:
@@ -35,17 +32,6 @@ class _Job:
 
 def _load(job: _Job, frame: str) -> KittiFrame:
     return read_frame(KittiRoot(job.root), job.split, frame, job.with_plane, job.with_semantic)
-
-
-def labels_to_columns(labels: Labels) -> dict[str, np.ndarray]:
-    """Labels -> the ragged ``labels`` columns of the FRAMES schema (``values`` (M, 14), ``type`` (M,))."""
-    return {"values": labels.numeric(), "type": np.array([CLASS_INDEX[t] for t in labels.type], np.uint8)}
-
-
-def columns_to_labels(values: np.ndarray, types: np.ndarray) -> Labels:
-    """Inverse of :func:`labels_to_columns`."""
-    names = np.array([CLASSES[int(t)] for t in types], dtype="<U16")
-    return Labels.from_numeric(names, values)
 
 
 def _extra_present(root: KittiRoot, split: str, kind: str) -> bool:

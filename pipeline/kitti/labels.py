@@ -32,6 +32,7 @@ LABEL_FIELDS = (
     "height", "width", "length", "x", "y", "z", "rotation_y",
 )  # fmt: skip
 CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Person_sitting", "Cyclist", "Tram", "Misc", "DontCare")
+CLASS_INDEX = {name: i for i, name in enumerate(CLASSES)}
 
 
 @dataclass
@@ -170,3 +171,17 @@ def format_labels(labels: Labels) -> str:
 def write_labels(path: str | Path, labels: Labels) -> None:
     """Write a label file (or a result file when ``labels.score`` is set)."""
     Path(path).write_text(format_labels(labels))
+
+
+def labels_to_columns(labels: Labels) -> dict[str, np.ndarray]:
+    """Labels -> the ragged ``labels`` columns of stores (``pipeline.store.LABEL_COLUMNS``).
+
+    ``values`` (M, 14) float32 fields 1..14 and ``type`` (M,) uint8 class index into ``CLASSES``.
+    """
+    return {"values": labels.numeric(), "type": np.array([CLASS_INDEX[t] for t in labels.type], np.uint8)}
+
+
+def columns_to_labels(values: np.ndarray, types: np.ndarray) -> Labels:
+    """Inverse of :func:`labels_to_columns`."""
+    names = np.array([CLASSES[int(t)] for t in types], dtype="<U16")
+    return Labels.from_numeric(names, values)
