@@ -24,3 +24,32 @@ stages:
       - profile.shard_mb
     outs:
       - ${paths.frames}
+
+  depth_gt:
+    cmd: python -m stages.depth_gt
+    deps:
+      - ${paths.frames}
+      - pipeline/depth
+      - stages/depth_gt.py
+    params:
+      - depth_gt
+    outs:
+      - ${paths.depth_gt}
+    metrics:
+      - ${paths.metrics_dir}/depth_gt.json:
+          cache: false
+
+  mask_gt:
+    cmd: python -m stages.mask_gt
+    deps:
+      - ${paths.frames}
+      - ${paths.depth_gt}
+      - pipeline/masks/gt.py
+      - stages/mask_gt.py
+    params:
+      - mask_gt
+    outs:
+      - ${paths.masks_gt}
+    metrics:
+      - ${paths.metrics_dir}/masks_gt.json:
+          cache: false

@@ -41,3 +41,20 @@ class_groups:
   ped_cyc:
   - Pedestrian
   - Cyclist
+depth_gt:
+  method: multiscale
+  min_depth: 0.1
+  fast:
+    max_depth: 100.0
+    custom_kernel: DIAMOND_KERNEL_5
+    extrapolate: false
+    blur_type: bilateral
+  multiscale:
+    max_depth: 100.0
+    dilation_kernel_far: CROSS_KERNEL_3
+    dilation_kernel_med: CROSS_KERNEL_5
+    dilation_kernel_near: CROSS_KERNEL_7
+    extrapolate: false
+    blur_type: bilateral
+mask_gt:
+  lift: 0.05

@@ -12,6 +12,19 @@ A = TypeVar("A")
 R = TypeVar("R")
 
 
+def _init_worker() -> None:
+    """One thread per worker process: the workers are the parallelism (no oversubscribed cores)."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # torch is a dependency, but this module does not need it
+        pass
+
+
 def ordered_map(fn: Callable[[A], R], items: Iterable[A], workers: int, in_flight: int | None = None) -> Iterator[R]:
     """Yield ``fn(item)`` for each item, in order, computed by ``workers`` processes.
 
@@ -25,7 +38,7 @@ def ordered_map(fn: Callable[[A], R], items: Iterable[A], workers: int, in_fligh
         return
     limit = in_flight or 2 * workers
     ctx = mp.get_context("spawn")  # no fork: safe with threads (torch, zarr) in the parent
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
         pending: deque[Future[R]] = deque()
         for item in items:
             pending.append(pool.submit(fn, item))

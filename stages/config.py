@@ -18,6 +18,7 @@ import yaml
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from pipeline.depth.ip_basic import FastOptions, MultiscaleOptions
 from pipeline.synth.config import SynthConfig
 
 T = TypeVar("T")
@@ -56,6 +57,25 @@ class ProfileConfig:
     workers: int
     shard_mb: int
     stereo_groups: list[str]
+
+
+@dataclass(frozen=True)
+class DepthGtConfig:
+    method: str
+    min_depth: float
+    fast: FastOptions = field(default_factory=FastOptions)
+    multiscale: MultiscaleOptions = field(default_factory=MultiscaleOptions)
+
+    def options(self) -> FastOptions | MultiscaleOptions:
+        """The options of the chosen method."""
+        if self.method not in ("fast", "multiscale"):
+            raise ParamsError(f"depth_gt.method must be 'fast' or 'multiscale', got {self.method!r}")
+        return self.fast if self.method == "fast" else self.multiscale
+
+
+@dataclass(frozen=True)
+class MaskGtConfig:
+    lift: float
 
 
 def params_path(explicit: str | Path | None = None) -> Path:

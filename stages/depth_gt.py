@@ -1,0 +1,30 @@
+"""Stage depth_gt: ``paths.frames`` -> ``paths.depth_gt`` (sparse LiDAR depth, IP-Basic dense depth,
+GT disparity) and ``paths.metrics_dir``/depth_gt.json (density and point statistics).
+
+    python -m stages.depth_gt          # reads params.yaml: depth_gt, profile.workers
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from pipeline.jsonio import to_jsonable, write_json
+from pipeline.depth.ground_truth import build_depth_gt
+from stages.config import DepthGtConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = stage_parser(__doc__ or "").parse_args(argv)
+    params = read_params(args.params)
+    cfg = load_section(params, "depth_gt", DepthGtConfig)
+    paths = load_section(params, "paths", PathsConfig)
+    profile = load_section(params, "profile", ProfileConfig)
+    stats = build_depth_gt(paths.frames, paths.depth_gt, cfg.method, cfg.options(), cfg.min_depth,
+                           workers=profile.workers, shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
+    write_json(Path(paths.metrics_dir) / "depth_gt.json", stats)
+    print(json.dumps(to_jsonable(stats), indent=2))
+
+
+if __name__ == "__main__":
+    main()
