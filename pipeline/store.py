@@ -542,6 +542,10 @@ DEPTH_GT = StoreSchema(
         ArraySpec("dense", "map", "float32", (), "m", "image", "IP-Basic completed depth, 0 = unfilled"),
         ArraySpec("disparity", "map", "float32", (), "px", "image", "f_u * b / dense, 0 = invalid"),
         ArraySpec("valid", "map", "bool", (), "-", "image", "dense > 0"),
+        ArraySpec("dense_right", "map", "float32", (), "m", "image",
+                  "IP-Basic completed depth of the right image (LiDAR projected with P3), 0 = unfilled"),
+        ArraySpec("disparity_right", "map", "float32", (), "px", "image",
+                  "right-view GT disparity f_u * b / dense_right (for the swap-and-flip augmentation)"),
     ),
 )  # fmt: skip
 
@@ -552,6 +556,8 @@ MASKS = StoreSchema(
     arrays=(
         ArraySpec("instance", "map", "uint16", (), "instance id", "image",
                   "0 = background; id k > 0 is row k - 1 of the frame's 'instances' table"),
+        ArraySpec("instance_right", "map", "uint16", (), "instance id", "image",
+                  "the same instances in the right image (GT masks only; ids as in 'instance')", optional=True),
         ArraySpec("instances", "ragged", frame="-", doc="per-instance table of the frame",
                   columns=(Column("type", "uint8", (), "-", "class index into the root attribute 'classes'"),
                            Column("label_index", "int32", (), "-", "row of the frame's labels, -1 if none"),

@@ -28,7 +28,11 @@ def _frame_depth(frames: str, method: str, options: dict[str, Any], min_depth: f
     sparse, counts = project_points(points[:, :3], calib.P2, shape, min_depth)
     dense = complete(sparse, method, **options)
     disparity = disparity_from_depth(dense, calib)
+    # The right view's GT (LiDAR projected with P3) serves the swap-and-flip augmentation of training.
+    sparse_right, _ = project_points(points[:, :3], calib.P3, shape, min_depth)
+    dense_right = complete(sparse_right, method, **options)
     return {"sparse": sparse, "dense": dense, "disparity": disparity, "valid": dense > 0,
+            "dense_right": dense_right, "disparity_right": disparity_from_depth(dense_right, calib),
             "_counts": dataclasses.asdict(counts)}  # fmt: skip
 
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from pipeline.framewise import map_frames
 from pipeline.geometry.boxes import points_in_boxes
-from pipeline.geometry.frames import image_to_rect
+from pipeline.geometry.frames import focal_length, image_to_rect, stereo_baseline
 from pipeline.kitti.calib import Calibration
 from pipeline.kitti.labels import CLASSES, Labels, columns_to_labels
 from pipeline.store import DEFAULT_SHARD_BYTES, DEPTH_GT, FRAMES, MASKS, StoreReader
@@ -150,14 +150,50 @@ def summarize_coverage(records: list[tuple[str, float, float]]) -> dict[str, dic
     return summary
 
 
+def right_view_labels(labels: Labels, calib: Calibration) -> Labels:
+    """``labels`` with 2D boxes moved into the right image by the disparity of each box's location.
+
+    ``u_right = u_left - f_u b / z`` (z: rect-frame depth of the bottom centre, metres); rows stay
+    aligned in a rectified pair. DontCare rows are left as they are (they are skipped anyway).
+    """
+    shifted = labels.select(np.arange(len(labels)))
+    z = labels.location[:, 2].astype(np.float64)
+    ok = (labels.type != "DontCare") & (z > 0)
+    disparity = np.zeros(len(labels))
+    disparity[ok] = focal_length(calib)[0] * stereo_baseline(calib) / z[ok]
+    shifted.bbox[:, [0, 2]] -= disparity[:, None].astype(np.float32)
+    return shifted
+
+
+def merge_views(left: InstanceMasks, right: InstanceMasks) -> tuple[InstanceMasks, np.ndarray]:
+    """One instance table for both views: left ids are kept, objects seen only on the right are appended.
+
+    Returns the left masks with the merged table and the right instance map renumbered to it.
+    """
+    rows = list(left.label_index)
+    types = list(left.type)
+    lookup = np.zeros(len(right.label_index) + 1, np.uint16)
+    for k, (row, cls) in enumerate(zip(right.label_index, right.type, strict=True), start=1):
+        if row not in rows:
+            rows.append(row)
+            types.append(cls)
+        lookup[k] = rows.index(row) + 1
+    merged = InstanceMasks(left.instance, np.array(types, np.uint8), np.array(rows, np.int32),
+                           np.ones(len(rows), np.float32))  # fmt: skip
+    return merged, lookup[right.instance]
+
+
 def _frame_masks(frames: str, depth_gt: str, lift: float, split: str, index: int) -> dict[str, Any]:
     fr = StoreReader(frames, FRAMES).split(split)
-    depth = StoreReader(depth_gt, DEPTH_GT).split(split).map("dense", index)
+    gt = StoreReader(depth_gt, DEPTH_GT).split(split)
     calib = Calibration.from_array(fr.frame("calib", index))
     labels = columns_to_labels(fr.ragged("labels", index, "values"), fr.ragged("labels", index, "type"))
-    masks = project_instance_masks(labels, depth, calib.P2, lift)
+    left = project_instance_masks(labels, gt.map("dense", index), calib.P2, lift)
+    right = project_instance_masks(right_view_labels(labels, calib), gt.map("dense_right", index), calib.P3, lift)
+    masks, instance_right = merge_views(left, right)
     table = {"type": masks.type, "label_index": masks.label_index, "score": masks.score}
-    return {"instance": masks.instance, "instances": table, "_coverage": box_coverage(masks, labels)}
+    return {"instance": masks.instance, "instance_right": instance_right, "instances": table,
+            "_coverage": box_coverage(left, labels)}  # fmt: skip
 
 
 def build_masks_gt(frames: str | Path, depth_gt: str | Path, out: str | Path, lift: float = BOTTOM_LIFT,

@@ -92,3 +92,26 @@ def test_coverage_of_a_box_filling_its_2d_box() -> None:
     summary = summarize_coverage(records)
     assert summary["Car"]["0-20m"] == {"mean_coverage": 10 / 11, "objects": 1}
     assert summary["Car"]["40m+"]["objects"] == 0
+
+
+def test_right_view_boxes_and_merged_table() -> None:
+    from pipeline.kitti.calib import Calibration
+    from pipeline.masks.gt import InstanceMasks, merge_views, right_view_labels
+
+    p3 = P2.copy()
+    p3[0, 3] = -100.0 * 0.5  # baseline 0.5 m
+    eye = np.hstack([np.eye(3), np.zeros((3, 1))])
+    calib = Calibration(P0=P2, P1=p3, P2=P2, P3=p3, R0_rect=np.eye(3), Tr_velo_to_cam=eye, Tr_imu_to_velo=eye)
+    labels = _labels([("Car", (1.0, 1.0, 1.0, 0.0, 0.5, 10.0, 0.0), (40, 30, 60, 50))])
+    shifted = right_view_labels(labels, calib)
+    np.testing.assert_allclose(shifted.bbox[0], [35, 30, 55, 50])  # d = 100 * 0.5 / 10 = 5 px
+    assert labels.bbox[0, 0] == 40  # the input is unchanged
+
+    left = InstanceMasks(np.array([[1, 0]], np.uint16), np.array([0], np.uint8), np.array([4], np.int32),
+                         np.ones(1, np.float32))  # fmt: skip
+    right = InstanceMasks(np.array([[2, 1]], np.uint16), np.array([3, 0], np.uint8), np.array([7, 4], np.int32),
+                          np.ones(2, np.float32))  # fmt: skip
+    merged, right_ids = merge_views(left, right)
+    assert merged.label_index.tolist() == [4, 7] and merged.type.tolist() == [0, 3]
+    # right id 2 is object 4 (merged id 1); right id 1 is the right-only object 7 (appended: merged id 2)
+    assert right_ids.tolist() == [[1, 2]]
