@@ -2,7 +2,8 @@
 
 A training stage is a thin script around :func:`fit`::
 
-    from pipeline.train import MetricLogger, TrainSchedule, fit, run_maybe_distributed, save_model
+    from pipeline.train import (MetricLogger, TrainSchedule, fit, is_main_process,
+                                run_maybe_distributed, save_model, seed_everything)
 
     def train(cfg) -> None:
         seed_everything(cfg.seed)                      # before building the model: seeded init
@@ -10,7 +11,8 @@ A training stage is a thin script around :func:`fit`::
         schedule = TrainSchedule(epochs=375, batch_size=32, lr=5e-4, milestones=(125, 187, 250),
                                  gamma=0.5, checkpoint_every=500, seed=cfg.seed)
         result = fit(model, dataset, loss_fn, schedule, checkpoint_dir=cfg.ckpt_dir,
-                     logger=MetricLogger(cfg.live_dir), val_fn=validate, augment=augment)
+                     logger=MetricLogger(cfg.live_dir), val_fn=validate, augment=augment,
+                     run_key={"model": cfg.model, "data": cfg.data}, restart_on_mismatch=True)
         if is_main_process():
             save_model(cfg.model_path, result.model, meta={"config": cfg.model})
 
@@ -28,13 +30,16 @@ Loop (:mod:`pipeline.train.loop`)
 
     ``fit(model, dataset, loss_fn, schedule, checkpoint_dir, logger=None, val_fn=None,
     optimizer_factory=None, collate_fn=None, augment=None, device="cpu", on_step=None, resume=True,
-    restart_on_mismatch=False, find_unused_parameters=False) -> FitResult``
+    restart_on_mismatch=False, run_key=None, find_unused_parameters=False) -> FitResult``
 
     - ``loss_fn(model, batch) -> {"total": tensor, other: tensor | float, ...}``
     - ``val_fn(model, epoch) -> {name: float}`` (rank 0, eval mode, no grad)
     - ``augment(sample, rng: numpy.random.Generator) -> sample`` (keyed per epoch and sample)
     - ``optimizer_factory(params, lr) -> Optimizer`` (default Adam); LR: ``MultiStepLR`` per epoch
     - ``on_step(StepInfo(step, epoch, position, losses, lr))`` after each step
+    - ``run_key``: JSON-compatible dict (e.g. the stage's model and data params) that a checkpoint
+      must match to be resumed, besides the schedule's trajectory settings and the dataset length;
+      a mismatch is a ``CheckpointError``, or a fresh start when ``restart_on_mismatch``
     - ``FitResult(model, step, epochs_done, history, resumed_from_step, checkpoint_path)``
 
 Checkpoints and model files (:mod:`pipeline.train.checkpoint`, formats documented there)
@@ -55,8 +60,9 @@ Data order (:mod:`pipeline.train.data`)
     under DDP each global batch is split over the ranks, so the effective batch is ``batch_size``.
 
 Distributed (:mod:`pipeline.train.distributed`)
-    ``run_maybe_distributed(nproc, main, target=None, master_port=None, timeout=None) -> int``,
-    ``torchrun_command``, ``inside_torchrun``, ``init_distributed(device) -> DistContext``,
+    ``run_maybe_distributed(nproc, main, program=None, master_port=None, timeout=None) -> int``,
+    ``torchrun_command(nproc, program, args, master_port)``, ``current_program()``,
+    ``inside_torchrun()``, ``init_distributed(device) -> DistContext``,
     ``distributed_context(device)`` (init for a block, barrier and teardown after),
     ``select_device(request)``, ``is_main_process()``. Under torchrun (``WORLD_SIZE > 1``) ``fit``
     joins the process group (gloo on CPU, NCCL on CUDA), wraps the model in
@@ -67,12 +73,17 @@ Logging (:mod:`pipeline.train.live`)
     ``MetricLogger(directory)``: dvclive files only (``metrics.json``, ``plots/metrics/**.tsv``);
     no dvc.yaml, no experiment, no Studio/network. Per step ``train/<loss>`` (window means) and
     ``train/lr``; per epoch ``epoch``, ``lr``, ``train_epoch/<loss>``, ``val/<metric>``.
+
+In ``dvc.yaml`` the checkpoint folder and the dvclive files must outlive a killed run for it to
+resume: declare them ``persist: true`` (DVC deletes other outputs before it re-runs a stage), or keep
+the checkpoint folder out of the declared outputs.
 """
 
 from pipeline.train.checkpoint import load_checkpoint, load_model, read_model_meta, save_model
 from pipeline.train.data import EpochBatchSampler, KeyedDataset
 from pipeline.train.distributed import (
     DistContext,
+    current_program,
     distributed_context,
     init_distributed,
     inside_torchrun,
@@ -101,6 +112,7 @@ __all__ = [
     "MetricLogger",
     "StepInfo",
     "TrainSchedule",
+    "current_program",
     "derive_seed",
     "deterministic_mode",
     "distributed_context",

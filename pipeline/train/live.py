@@ -1,0 +1,97 @@
+"""Metric logging to a dvclive folder: per-step training losses and per-epoch validation metrics.
+
+:class:`MetricLogger` writes dvclive's files -- ``<dir>/metrics.json`` (latest value of each metric,
+for ``dvc metrics``) and ``<dir>/plots/metrics/<name>.tsv`` (one row per logged step, for
+``dvc plots``) -- and nothing else: the training stage declares those files in ``dvc.yaml``. dvclive's
+own DVC, Git and Studio integration is switched off: no DVC repo is looked up (dvclive would
+``dvc init`` a Git repository that has none), no experiment is saved, no ``dvc.yaml`` is written, no
+network request is made, whatever the environment says.
+
+Steps are global optimizer steps set explicitly on every call, so a resumed run continues the same
+step axis. On resume, rows logged after the checkpoint being resumed (by the run that was killed)
+are cut from the ``.tsv`` files first, so every step appears once.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+
+def _file_only_live(directory: Path, resume: bool) -> Any:
+    """A ``dvclive.Live`` writing only files under ``directory`` (imported lazily: dvclive pulls in dvc)."""
+    from dvclive import Live
+
+    class _FileOnlyLive(Live):
+        # dvclive 3.49: _init_dvc finds (or creates) a DVC repo, names an experiment and may git-add
+        # the folder; _init_studio reads Studio credentials and posts events. Neither is wanted here.
+        def _init_dvc(self) -> None:
+            self._save_dvc_exp = False
+            self._dvc_file = "dvc.yaml"  # never written: dvcyaml=None
+
+        def _init_studio(self) -> None:
+            self._dvc_studio_config = {}
+            self._studio_events_to_skip.update({"start", "data", "done"})
+
+    return _FileOnlyLive(dir=str(directory), resume=resume, save_dvc_exp=False, dvcyaml=None, report=None)
+
+
+def truncate_after(directory: Path, step: int) -> None:
+    """Drop the rows with step > ``step`` from every metric history ``.tsv`` under ``directory``."""
+    for tsv in sorted((Path(directory) / "plots" / "metrics").rglob("*.tsv")):
+        text = tsv.read_text(encoding="utf-8")
+        rows = list(csv.DictReader(io.StringIO(text), delimiter="\t"))
+        if not rows or "step" not in rows[0]:
+            continue
+        kept = [r for r in rows if int(r["step"]) <= step]
+        if len(kept) == len(rows):
+            continue
+        out = io.StringIO()
+        writer = csv.DictWriter(out, fieldnames=list(rows[0].keys()), delimiter="\t", lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(kept)
+        tsv.write_text(out.getvalue(), encoding="utf-8")
+
+
+class MetricLogger:
+    """dvclive-backed logger; :func:`pipeline.train.fit` opens it on rank 0 only.
+
+    Construct it with the folder (cheap, touches nothing); ``open`` starts a fresh log (deleting
+    earlier metrics in the folder) or, with ``resume_step``, continues one; ``log`` records metrics at
+    a global step; ``close`` writes the summary. Metric names use "/" for groups ("train/total").
+    """
+
+    def __init__(self, directory: Path) -> None:
+        self.directory = Path(directory)
+        self._live: Any = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._live is not None
+
+    def open(self, resume_step: int | None = None) -> None:
+        """Start logging: fresh when ``resume_step`` is None, else continuing after that step."""
+        if self._live is not None:
+            self.close()
+        if resume_step is not None:
+            truncate_after(self.directory, resume_step)
+        self._live = _file_only_live(self.directory, resume=resume_step is not None)
+
+    def log(self, step: int, metrics: Mapping[str, float]) -> None:
+        """Record ``metrics`` at global ``step`` (one row per metric) and refresh ``metrics.json``."""
+        if self._live is None:
+            raise RuntimeError(f"MetricLogger({self.directory}) is not open")
+        self._live.step = int(step)
+        for name, value in metrics.items():
+            # ints (epoch numbers) stay ints; dvclive writes NaN/inf as strings
+            self._live.log_metric(name, value if isinstance(value, int) else float(value))
+        self._live.make_summary()
+
+    def close(self) -> None:
+        """Write the final summary and release the writer (the logger may be opened again)."""
+        if self._live is not None:
+            self._live.make_summary()
+            self._live = None
