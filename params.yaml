@@ -6,10 +6,38 @@ data:
   - val
   synth:
     seed: 0
-    n_train: 160
-    n_val: 80
+    n_train: 200
+    n_val: 50
     n_test: 0
     scale: 0.5
+    cars_min: 2
+    cars_max: 10
+    vans_min: 0
+    vans_max: 2
+    trucks_min: 0
+    trucks_max: 1
+    pedestrians_min: 0
+    pedestrians_max: 6
+    cyclists_min: 0
+    cyclists_max: 3
+    min_distance: 4.0
+    max_distance: 75.0
+    label_max_distance: 70.0
+    min_height_px: 20.0
+    min_visible_fraction: 0.1
+    visible_full: 0.9
+    visible_partly: 0.5
+    ground_pitch_std_deg: 0.8
+    ground_roll_std_deg: 0.4
+    camera_height: 1.65
+    lidar_azimuth_step_deg: 0.17
+    lidar_fov_deg: 360.0
+    lidar_max_range: 120.0
+    lidar_range_noise: 0.02
+    lidar_dropout: 0.05
+    image_noise: 2.0
+    exposure_jitter: 0.04
+    blur_sigma: 0.5
 profile:
   name: cpu_small
   workers: 2
