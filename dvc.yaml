@@ -53,3 +53,60 @@ stages:
     metrics:
       - ${paths.metrics_dir}/masks_gt.json:
           cache: false
+
+  train_stereo:
+    foreach: ${profile.stereo_groups}
+    do:
+      cmd: python -m stages.train_stereo --group ${item}
+      deps:
+        - ${paths.frames}
+        - ${paths.depth_gt}
+        - ${paths.masks_gt}
+        - pipeline/stereo
+        - pipeline/train
+        - stages/train_stereo.py
+      params:
+        - seed
+        - stereo
+        - profile.stereo
+        - class_groups.${item}
+        - stereo_eval.far_depth
+      outs:
+        - ${paths.stereo_models}/${item}.pt
+      metrics:
+        - ${paths.logs_dir}/stereo_${item}/metrics.json:
+            cache: false
+            persist: true
+      plots:
+        - ${paths.logs_dir}/stereo_${item}/plots/metrics:
+            cache: false
+            persist: true
+            x: step
+
+  infer_stereo:
+    cmd: python -m stages.infer_stereo
+    deps:
+      - ${paths.frames}
+      - ${paths.depth_gt}
+      - ${paths.masks_gt}
+      - ${masks.store}
+      - ${paths.stereo_models}
+      - pipeline/stereo
+      - pipeline/eval/stereo.py
+      - pipeline/eval/depth.py
+      - stages/infer_stereo.py
+    params:
+      - masks
+      - profile.stereo_groups
+      - class_groups
+      - stereo_eval
+    outs:
+      - ${paths.disparity_dir}
+    metrics:
+      - ${paths.metrics_dir}/stereo.json:
+          cache: false
+    plots:
+      - ${paths.plots_dir}/stereo:
+          cache: false
+          x: confidence_lo
+          y: error_median

@@ -44,11 +44,64 @@ profile:
   shard_mb: 256
   stereo_groups:
   - car
+  stereo:
+    width: 0.25
+    tree_levels:
+    - 1
+    - 1
+    - 1
+    - 1
+    - 1
+    - 1
+    - 1
+    decoder_channels: 128
+    epochs: 12
+    batch_size: 4
+    lr: 0.0005
+    milestones:
+    - 8
+    - 10
+    gamma: 0.5
+    crop:
+    - 128
+    - 384
+    swap_flip: true
+    grad_clip: null
+    checkpoint_every: 50
+    log_every: 5
+    num_workers: 0
+    val_frames: 12
+    nproc: 1
+    device: cpu
 stereo:
   name: hd3_split
-  split: true
+  model:
+    split: true
+    confidence: pair
+    corr_range:
+    - 4
+    - 4
+    - 4
+    - 4
+    - 4
+    - 4
+    fuse_embeddings: false
+  loss:
+    lambda_fg: 0.7
+    alpha: 0.1
+    level_weights:
+    - 1.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 1.0
+    pc_beta: 1.0
+    decomposition: predicted
+  init_checkpoint: null
 masks:
   name: labels
+  store: data/derived/masks_gt.zarr
 detector:
   name: pointrcnn
   use_confidence: true
@@ -63,6 +116,8 @@ paths:
   logs_dir: data/logs
   metrics_dir: data/metrics
   plots_dir: data/plots
+  stereo_models: data/models/stereo
+  checkpoints_dir: data/checkpoints
 class_groups:
   car:
   - Car
@@ -86,3 +141,7 @@ depth_gt:
     blur_type: bilateral
 mask_gt:
   lift: 0.05
+stereo_eval:
+  gt: sparse
+  far_depth: 20.0
+  confidence_bin: 0.05

@@ -23,6 +23,8 @@ paths:
   logs_dir: data/logs
   metrics_dir: data/metrics
   plots_dir: data/plots
+  stereo_models: data/models/stereo
+  checkpoints_dir: data/checkpoints
 
 # Object classes of each stereo/detector model (the paper trains one model for cars and one for
 # pedestrians and cyclists); profile.stereo_groups picks which groups a run trains.
@@ -52,3 +54,10 @@ depth_gt:
 # per-class inflated 3D boxes (factors in pipeline/masks/gt.py), bottom lifted to keep road points out.
 mask_gt:
   lift: 0.05              # metres
+
+# Stereo evaluation (stage infer_stereo, val split): depth errors against the projected LiDAR depth
+# (gt: sparse, the real measurement) or the completed depth (gt: dense).
+stereo_eval:
+  gt: sparse
+  far_depth: 20.0         # metres; the paper's "foreground > 20 m" subset
+  confidence_bin: 0.05    # width of the confidence bins of the paper's Fig. 5

@@ -41,6 +41,8 @@ class PathsConfig:
     logs_dir: str
     metrics_dir: str
     plots_dir: str
+    stereo_models: str
+    checkpoints_dir: str
 
 
 @dataclass(frozen=True)
@@ -52,11 +54,73 @@ class DataConfig:
 
 
 @dataclass(frozen=True)
+class StereoTrainConfig:
+    """Network size and training schedule of the stereo models (``profile.stereo``)."""
+
+    width: float
+    tree_levels: list[int]
+    decoder_channels: int
+    epochs: int
+    batch_size: int
+    lr: float
+    milestones: list[int]
+    gamma: float
+    crop: list[int]
+    swap_flip: bool
+    grad_clip: float | None
+    checkpoint_every: int
+    log_every: int
+    num_workers: int
+    val_frames: int
+    nproc: int
+    device: str
+
+
+@dataclass(frozen=True)
 class ProfileConfig:
     name: str
     workers: int
     shard_mb: int
     stereo_groups: list[str]
+    stereo: StereoTrainConfig
+
+
+@dataclass(frozen=True)
+class StereoModelConfig:
+    split: bool
+    confidence: str
+    corr_range: list[int]
+    fuse_embeddings: bool
+
+
+@dataclass(frozen=True)
+class StereoLossConfig:
+    lambda_fg: float | None
+    alpha: float
+    level_weights: list[float]
+    pc_beta: float
+    decomposition: str
+
+
+@dataclass(frozen=True)
+class StereoConfig:
+    name: str
+    model: StereoModelConfig
+    loss: StereoLossConfig
+    init_checkpoint: str | None
+
+
+@dataclass(frozen=True)
+class StereoEvalConfig:
+    gt: str
+    far_depth: float
+    confidence_bin: float
+
+
+@dataclass(frozen=True)
+class MasksConfig:
+    name: str
+    store: str
 
 
 @dataclass(frozen=True)

@@ -3,3 +3,21 @@ name: cpu_small
 workers: 2
 shard_mb: 256
 stereo_groups: [car]
+stereo:
+  width: 0.25               # channel multiplier of the published HD3 (1.0)
+  tree_levels: [1, 1, 1, 1, 1, 1, 1]
+  decoder_channels: 128     # at width 1.0 (scaled by width)
+  epochs: 12
+  batch_size: 4
+  lr: 5.0e-4
+  milestones: [8, 10]
+  gamma: 0.5
+  crop: [128, 384]          # pixels (h, w), multiples of 64
+  swap_flip: true
+  grad_clip: null
+  checkpoint_every: 50      # steps
+  log_every: 5
+  num_workers: 0
+  val_frames: 12
+  nproc: 1                  # > 1: torchrun with DistributedDataParallel
+  device: cpu

@@ -3,3 +3,21 @@ name: paper
 workers: 8
 shard_mb: 512
 stereo_groups: [car, ped_cyc]
+stereo:
+  width: 1.0
+  tree_levels: [1, 1, 1, 2, 2, 1, 1]   # DLA-34
+  decoder_channels: 128
+  epochs: 375
+  batch_size: 32
+  lr: 5.0e-4
+  milestones: [125, 187, 250]
+  gamma: 0.5
+  crop: [320, 896]
+  swap_flip: true
+  grad_clip: null
+  checkpoint_every: 500
+  log_every: 20
+  num_workers: 8
+  val_frames: 200
+  nproc: 8
+  device: cuda

@@ -1,3 +1,7 @@
-# The unsplit HD3 baseline (first row of the paper's ablation table).
+# The unsplit HD3 baseline (first row of the paper's ablation table): one density decoder.
+defaults:
+  - hd3_split
+  - _self_
 name: hd3_single
-split: false
+model:
+  split: false

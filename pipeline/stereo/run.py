@@ -1,0 +1,60 @@
+"""Stereo inference over stores: disparity + confidence for every frame of some splits, and the
+evaluation of one split against the LiDAR ground truth (:class:`pipeline.eval.stereo.StereoEvaluator`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from pipeline.eval.stereo import StereoEvaluator
+from pipeline.geometry.frames import focal_length, stereo_baseline
+from pipeline.kitti.calib import Calibration
+from pipeline.masks.gt import foreground_mask
+from pipeline.store import DEFAULT_SHARD_BYTES, DEPTH_GT, DISPARITY, FRAMES, MASKS, StoreReader, StoreWriter
+from pipeline.stereo.inference import predict_disparity
+from pipeline.stereo.model import HD3Stereo
+
+
+def infer_store(model: HD3Stereo, classes: list[str], frames: str | Path, masks: str | Path, out: str | Path,
+                splits: list[str], producer: str, eval_split: str | None = None, depth_gt: str | Path | None = None,
+                gt_masks: str | Path | None = None, gt_kind: str = "sparse", far_depth: float = 20.0,
+                bin_width: float = 0.05, device: str | torch.device = "cpu", shard_bytes: int = DEFAULT_SHARD_BYTES,
+                progress: bool = True) -> StereoEvaluator | None:  # fmt: skip
+    """Write the ``disparity`` store ``out`` for ``splits``; evaluate ``eval_split`` when given.
+
+    Test-time masks (input of split models) come from ``masks``; the evaluation's foreground pixels
+    from ``gt_masks`` (GT masks of ``classes``) and its ground truth from ``depth_gt``: the projected
+    LiDAR depth (``gt_kind="sparse"``) or the completed depth (``"dense"``).
+    """
+    if gt_kind not in ("sparse", "dense"):
+        raise ValueError(f"gt_kind must be 'sparse' or 'dense', got {gt_kind!r}")
+    fr_store = StoreReader(frames, FRAMES)
+    mk_store = StoreReader(masks, MASKS)
+    evaluator = None
+    with StoreWriter(out, DISPARITY, producer=producer, attrs={"classes": classes}, shard_bytes=shard_bytes) as st:
+        for split in splits:
+            fr, mk = fr_store.split(split), mk_store.split(split)
+            if mk.frame_ids != fr.frame_ids:
+                raise ValueError(f"{masks}: split {split!r} frames differ from {frames}")
+            shape = tuple(int(v) for v in fr.group["left"].shape[1:3])
+            writer = st.split(split, fr.frame_ids, map_shape=shape)  # type: ignore[arg-type]
+            scoring = split == eval_split
+            if scoring:
+                evaluator = StereoEvaluator(far_depth=far_depth, bin_width=bin_width)
+                gt = StoreReader(depth_gt, DEPTH_GT).split(split) if depth_gt else None
+                gm = StoreReader(gt_masks, MASKS).split(split) if gt_masks else mk
+            for i in tqdm(range(len(fr)), desc=f"{producer} {split}", disable=not progress):
+                fg = foreground_mask(mk.map("instance", i), mk.ragged("instances", i, "type"), classes)
+                disp, conf, seconds = predict_disparity(model, fr.map("left", i), fr.map("right", i), fg, device)
+                writer.write(i, disparity=disp, confidence=conf, seconds=np.float64(seconds))
+                if scoring and evaluator is not None and gt is not None:
+                    calib = Calibration.from_array(fr.frame("calib", i))
+                    fg_eval = foreground_mask(gm.map("instance", i), gm.ragged("instances", i, "type"), classes)
+                    gt_depth = gt.map(gt_kind, i)
+                    evaluator.add(disp, conf, gt_depth, fg_eval, focal_length(calib)[0], stereo_baseline(calib),
+                                  seconds)  # fmt: skip
+    return evaluator

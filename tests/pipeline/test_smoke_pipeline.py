@@ -1,0 +1,79 @@
+"""Whole-pipeline smoke run: real `dvc repro` of every stage on a tiny synthetic dataset, then the
+caching contract (nothing re-runs; a stereo override re-runs only stereo stages)."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from stages.compose_params import compose
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ["profile=tiny", "data.synth.n_train=4", "data.synth.n_val=2", "data.synth.scale=0.25"]
+
+
+def _run(args: list[str], cwd: Path) -> str:
+    env = {**os.environ, "DVC_NO_ANALYTICS": "1"}
+    proc = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, f"{' '.join(args)} failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}"
+    return proc.stdout
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    repo = tmp_path_factory.mktemp("project")
+    for name in ("pipeline", "stages", "conf", "dvc.yaml", ".dvc", ".dvcignore", ".gitignore"):
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, repo / name, ignore=shutil.ignore_patterns("__pycache__", "tmp", "cache"))
+        else:
+            shutil.copy2(src, repo / name)
+    (repo / "params.yaml").write_text(compose(TINY, conf_dir=ROOT / "conf"))
+    _run(["git", "init", "-q"], repo)
+    _run(["dvc", "repro"], repo)
+    return repo
+
+
+def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
+    data = project / "data"
+    assert (data / "raw/synthetic/ImageSets/train.txt").read_text().split() == ["000000", "000001", "000002", "000003"]
+    for store in ("derived/frames.zarr", "derived/depth_gt.zarr", "derived/masks_gt.zarr", "derived/disparity/car.zarr"):
+        assert (data / store / "zarr.json").is_file(), store
+    assert (data / "models/stereo/car.pt").is_file()
+    metrics = json.loads((data / "metrics/stereo.json").read_text())
+    for key in ("epe", "d1", "seconds_per_frame"):
+        assert metrics[key] is None or metrics[key] >= 0
+    assert set(metrics["absrel"]) == {"all", "fg", "fg_far"} and set(metrics["silog"]) == {"all", "fg", "fg_far"}
+    assert "spearman" in metrics["confidence"]
+    assert (data / "plots/stereo/confidence_car.csv").read_text().startswith("confidence_lo,")
+    assert (data / "logs/stereo_car/metrics.json").is_file()
+
+
+def test_second_repro_runs_nothing(project: Path) -> None:
+    out = _run(["dvc", "repro"], project)
+    assert "Running stage" not in out
+
+
+def test_stereo_override_reruns_only_stereo_stages(project: Path) -> None:
+    params = project / "params.yaml"
+    original = params.read_text()
+    try:
+        params.write_text(compose([*TINY, "stereo=hd3_single"], conf_dir=ROOT / "conf"))
+        out = _run(["dvc", "repro"], project)
+        ran = set(re.findall(r"Running stage '([^']+)'", out))
+        assert ran == {"train_stereo@car", "infer_stereo"}, out
+        # upstream params changes are seen at the stage that reads them (downstream follows on repro)
+        params.write_text(compose([*TINY, "stereo=hd3_single", "depth_gt.method=fast"], conf_dir=ROOT / "conf"))
+        assert set(json.loads(_run(["dvc", "status", "--json"], project))) == {"depth_gt"}
+        params.write_text(compose([*TINY, "stereo=hd3_single", "mask_gt.lift=0.1"], conf_dir=ROOT / "conf"))
+        assert set(json.loads(_run(["dvc", "status", "--json"], project))) == {"mask_gt"}
+        params.write_text(compose([*TINY, "data.synth.seed=5"], conf_dir=ROOT / "conf"))
+        assert "synthesize" in json.loads(_run(["dvc", "status", "--json"], project))
+    finally:
+        params.write_text(original)
