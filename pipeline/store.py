@@ -314,7 +314,7 @@ class StoreWriter:
         self.splits: dict[str, SplitWriter] = {}
         self.root: zarr.Group | None = None
 
-    def __enter__(self) -> "StoreWriter":
+    def __enter__(self) -> StoreWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         _remove_stale_temporaries(self.path)
         if self.tmp.exists():
@@ -405,6 +405,19 @@ class SplitReader:
     def __len__(self) -> int:
         return len(self.frame_ids)
 
+    def array(self, key: str) -> Any:
+        """The raw zarr array at ``key`` (e.g. ``"left"`` or ``"lidar/values"``)."""
+        return self.group[key]
+
+    @property
+    def map_shape(self) -> tuple[int, int]:
+        """(Hmax, Wmax): the padded size of this split's maps."""
+        maps = [a.name for a in self.schema.arrays if a.kind == "map" and self.has(a.name)]
+        if not maps:
+            raise StoreError(f"{self.path}: split {self.split!r} has no maps")
+        shape = self.array(maps[0]).shape
+        return int(shape[1]), int(shape[2])
+
     def has(self, name: str) -> bool:
         spec = self.schema.spec(name)
         key = f"{name}/offsets" if spec.kind == "ragged" else name
@@ -412,7 +425,7 @@ class SplitReader:
 
     def _small(self, key: str) -> np.ndarray:
         if key not in self._cache:
-            self._cache[key] = np.asarray(self.group[key][...])
+            self._cache[key] = np.asarray(self.array(key)[...])
         return self._cache[key]
 
     def image_shape(self, index: int) -> tuple[int, int]:
@@ -423,7 +436,7 @@ class SplitReader:
         """Frame ``index`` of map ``name`` cropped to its true (H, W[, C])."""
         self._expect(name, "map")
         h, w = self.image_shape(index)
-        return np.asarray(self.group[name][index, :h, :w])
+        return np.asarray(self.array(name)[index, :h, :w])
 
     def frame(self, name: str, index: int) -> np.ndarray:
         """Frame ``index`` of per-frame record ``name``."""
@@ -440,7 +453,7 @@ class SplitReader:
         spec = self._expect(name, "ragged")
         col = column or spec.columns[0].name
         off = self._small(f"{name}/offsets")
-        return np.asarray(self.group[f"{name}/{col}"][int(off[index]) : int(off[index + 1])])
+        return np.asarray(self.array(f"{name}/{col}")[int(off[index]) : int(off[index + 1])])
 
     def offsets(self, name: str) -> np.ndarray:
         self._expect(name, "ragged")
@@ -479,7 +492,8 @@ class StoreReader:
         self.schema = schema
         self.attrs = attrs
         self.producer: str = str(attrs["producer"])
-        self.split_ids: dict[str, list[str]] = {k: list(v) for k, v in attrs["splits"].items()}
+        splits: Any = attrs["splits"]
+        self.split_ids: dict[str, list[str]] = {str(k): list(v) for k, v in splits.items()}
 
     @property
     def splits(self) -> list[str]:

@@ -9,8 +9,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from pipeline.jsonio import to_jsonable, write_json
 from pipeline.depth.ground_truth import build_depth_gt
+from pipeline.jsonio import to_jsonable, write_json
 from stages.config import DepthGtConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
 

@@ -18,7 +18,7 @@ from typing import Any
 
 from pipeline.jsonio import to_jsonable, write_json
 from pipeline.stereo.persist import load_stereo_model
-from pipeline.stereo.run import infer_store
+from pipeline.stereo.run import evaluate_trivial_baselines, infer_store
 from pipeline.store import FRAMES, StoreReader
 from stages.config import (
     MasksConfig,
@@ -63,6 +63,10 @@ def main(argv: list[str] | None = None) -> None:
             w.writeheader()
             w.writerows(to_jsonable(rows))
         results[group]["confidence"]["bins"] = rows
+        # what a network must beat: the median disparity, and the median disparity of each image row
+        results[group]["trivial_baselines"] = evaluate_trivial_baselines(
+            paths.frames, paths.depth_gt, paths.masks_gt, classes, gt_kind=ev.gt, far_depth=ev.far_depth
+        )
     first = profile.stereo_groups[0]
     write_json(Path(paths.metrics_dir) / "stereo.json", {**results[first], "group": first, "groups": results})
     print(json.dumps(to_jsonable({g: {k: r[k] for k in ("epe", "d1", "absrel", "silog", "seconds_per_frame")}

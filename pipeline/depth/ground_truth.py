@@ -8,8 +8,6 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from pipeline.depth.completion import complete
 from pipeline.depth.disparity import disparity_from_depth
 from pipeline.depth.ip_basic import FastOptions, MultiscaleOptions
@@ -48,7 +46,7 @@ def build_depth_gt(frames: str | Path, out: str | Path, method: str, options: Fa
     store = StoreReader(frames, FRAMES)
     chosen = splits or store.splits
     ids = {s: store.split_ids[s] for s in chosen}
-    shapes = {s: tuple(int(v) for v in np.asarray(store.split(s).group["left"].shape)[1:3]) for s in chosen}
+    shapes = {s: store.split(s).map_shape for s in chosen}
     stats: dict[str, dict[str, float]] = {s: {"frames": 0, "sparse_density": 0.0, "dense_coverage": 0.0,
                                               "kept": 0, "too_near": 0, "outside": 0, "occluded": 0}
                                           for s in chosen}  # fmt: skip
@@ -62,7 +60,7 @@ def build_depth_gt(frames: str | Path, out: str | Path, method: str, options: Fa
             st[key] += result["_counts"][key]
 
     fn = partial(_frame_depth, str(frames), method, dataclasses.asdict(options), min_depth)
-    map_frames(fn, out, DEPTH_GT, "depth_gt", ids, map_shapes=shapes,  # type: ignore[arg-type]
+    map_frames(fn, out, DEPTH_GT, "depth_gt", ids, map_shapes=shapes,
                attrs={"method": method, "options": dataclasses.asdict(options), "min_depth": min_depth},
                workers=workers, shard_bytes=shard_bytes, progress=progress, on_result=collect)  # fmt: skip
     for st in stats.values():

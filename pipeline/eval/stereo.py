@@ -81,3 +81,18 @@ class StereoEvaluator:
             "seconds_per_frame": float(np.mean(self.seconds)) if self.seconds else float("nan"),
             "counts": m["counts"],
         }
+
+
+def trivial_disparity_priors(gt_disparities: list[np.ndarray]) -> tuple[float, np.ndarray]:
+    """Two trivial predictors fitted on training GT disparity maps ((H, W) px, 0 = none):
+    the median of all valid values, and the per-image-row median (rows counted from the top; rows
+    with no data take the overall median). They are the baselines a trained network must beat."""
+    values = np.concatenate([d[d > 0] for d in gt_disparities]) if gt_disparities else np.zeros(0)
+    overall = float(np.median(values)) if len(values) else 0.0
+    height = max((d.shape[0] for d in gt_disparities), default=0)
+    rows = np.full(height, overall, np.float32)
+    for r in range(height):
+        v = np.concatenate([d[r][d[r] > 0] for d in gt_disparities if d.shape[0] > r])
+        if len(v):
+            rows[r] = np.median(v)
+    return overall, rows

@@ -19,13 +19,13 @@ Functions written with plain arithmetic (:func:`image_to_rect`, :func:`disparity
 
 from __future__ import annotations
 
-from typing import TypeVar
+from typing import Any
 
 import numpy as np
 
 from pipeline.kitti.calib import Calibration
 
-ArrayT = TypeVar("ArrayT")  # np.ndarray or torch.Tensor
+ArrayLike = Any  # np.ndarray or torch.Tensor: the arithmetic-only functions accept either
 
 
 def _to_4x4(m: np.ndarray) -> np.ndarray:
@@ -79,7 +79,7 @@ def rect_to_image(points_rect: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, n
     return uv, depth
 
 
-def image_to_rect(u: ArrayT, v: ArrayT, depth: ArrayT, P: np.ndarray) -> tuple[ArrayT, ArrayT, ArrayT]:
+def image_to_rect(u: ArrayLike, v: ArrayLike, depth: ArrayLike, P: np.ndarray) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
     """Back-project pixels ``(u, v)`` at ``depth`` (metres) to the rect frame; inverse of rect_to_image.
 
     ``u``, ``v``, ``depth``: arrays/tensors of one broadcastable shape (pixels, pixels, metres).
@@ -91,9 +91,9 @@ def image_to_rect(u: ArrayT, v: ArrayT, depth: ArrayT, P: np.ndarray) -> tuple[A
     # The full inverse of [fu 0 cu tx; 0 fv cv ty; 0 0 1 tz]: z_h = z + tz, u*z_h = fu x + cu z + tx.
     tx, ty, tz = float(P[0, 3]), float(P[1, 3]), float(P[2, 3])
     z = depth - tz
-    x = ((u - cu) * depth - tx + cu * tz) / fu  # type: ignore[operator]
-    y = ((v - cv) * depth - ty + cv * tz) / fv  # type: ignore[operator]
-    return x, y, z  # type: ignore[return-value]
+    x = ((u - cu) * depth - tx + cu * tz) / fu
+    y = ((v - cv) * depth - ty + cv * tz) / fv
+    return x, y, z
 
 
 def focal_length(calib: Calibration) -> tuple[float, float]:
@@ -122,18 +122,18 @@ def stereo_baseline(calib: Calibration) -> float:
     return b
 
 
-def disparity_to_depth(disparity: ArrayT, focal_u: float, baseline: float) -> ArrayT:
+def disparity_to_depth(disparity: ArrayLike, focal_u: float, baseline: float) -> ArrayLike:
     """Depth (metres) from disparity (pixels): ``f_u * b / d``; 0 where the disparity is <= 0 (invalid).
 
     Works on numpy arrays and torch tensors of any shape; dtype follows the input.
     """
     d = disparity
-    valid = d > 0  # type: ignore[operator]
-    safe = d * valid + ~valid  # type: ignore[operator]  # 1 where invalid, keeps the dtype
-    return (focal_u * baseline / safe) * valid  # type: ignore[no-any-return,operator]
+    valid = d > 0
+    safe = d * valid + ~valid  # 1 where invalid; adding a bool keeps the dtype
+    return (focal_u * baseline / safe) * valid
 
 
-def depth_to_disparity(depth: ArrayT, focal_u: float, baseline: float) -> ArrayT:
+def depth_to_disparity(depth: ArrayLike, focal_u: float, baseline: float) -> ArrayLike:
     """Disparity (pixels) from depth (metres): ``f_u * b / z``; 0 where the depth is <= 0 (invalid).
 
     The same formula as :func:`disparity_to_depth` (it is its own inverse); a separate name keeps call

@@ -70,7 +70,7 @@ class Calibration:
         return np.concatenate([getattr(self, k).ravel() for k in _SHAPES])
 
     @classmethod
-    def from_array(cls, row: np.ndarray) -> "Calibration":
+    def from_array(cls, row: np.ndarray) -> Calibration:
         """Inverse of :meth:`as_array`."""
         row = np.asarray(row, dtype=np.float64).ravel()
         if row.size != CALIB_ARRAY_SIZE:
@@ -83,7 +83,7 @@ class Calibration:
             start += n
         return cls(**values)
 
-    def scaled(self, scale_u: float, scale_v: float | None = None) -> "Calibration":
+    def scaled(self, scale_u: float, scale_v: float | None = None) -> Calibration:
         """Calibration for images resized by ``scale_u`` horizontally and ``scale_v`` vertically.
 
         Pixel coordinates of the resized image are ``u' = s_u * u`` (and likewise v), so the first

@@ -13,7 +13,6 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from tqdm import tqdm
 
 from pipeline.kitti.frame import KittiFrame, read_frame, stereo_pair_size
@@ -21,6 +20,7 @@ from pipeline.kitti.labels import CLASSES, labels_to_columns
 from pipeline.kitti.layout import KittiRoot, check_split_files, read_split
 from pipeline.parallel import ordered_map
 from pipeline.store import DEFAULT_SHARD_BYTES, FRAMES, StoreWriter, count_files
+
 
 @dataclass(frozen=True)
 class _Job:

@@ -75,7 +75,7 @@ class Labels:
         """(N, 7) float64 camera boxes ``(h, w, l, x, y, z, ry)`` (see :mod:`pipeline.geometry.boxes`)."""
         return np.column_stack([self.dimensions, self.location, self.rotation_y]).astype(np.float64)
 
-    def select(self, index: np.ndarray) -> "Labels":
+    def select(self, index: np.ndarray) -> Labels:
         """A new table with the rows picked by a boolean mask or an integer index array."""
         return Labels(
             type=self.type[index], truncated=self.truncated[index], occluded=self.occluded[index],
@@ -92,7 +92,7 @@ class Labels:
         ).astype(np.float32).reshape(len(self), 14)  # fmt: skip
 
     @classmethod
-    def from_numeric(cls, types: np.ndarray, numeric: np.ndarray, score: np.ndarray | None = None) -> "Labels":
+    def from_numeric(cls, types: np.ndarray, numeric: np.ndarray, score: np.ndarray | None = None) -> Labels:
         """Inverse of :meth:`numeric`: ``types`` (N,) str and ``numeric`` (N, 14)."""
         v = np.asarray(numeric, np.float32).reshape(-1, 14)
         return cls(

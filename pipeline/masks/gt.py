@@ -209,10 +209,10 @@ def build_masks_gt(frames: str | Path, depth_gt: str | Path, out: str | Path, li
         if not store.split(s).has("labels"):
             raise ValueError(f"{frames}: split {s!r} has no labels; GT masks need labels")
     ids = {s: store.split_ids[s] for s in chosen}
-    shapes = {s: tuple(int(v) for v in store.split(s).group["left"].shape[1:3]) for s in chosen}
+    shapes = {s: store.split(s).map_shape for s in chosen}
     records: dict[str, list[tuple[str, float, float]]] = {s: [] for s in chosen}
     fn = partial(_frame_masks, str(frames), str(depth_gt), lift)
-    map_frames(fn, out, MASKS, "mask_gt", ids, map_shapes=shapes,  # type: ignore[arg-type]
+    map_frames(fn, out, MASKS, "mask_gt", ids, map_shapes=shapes,
                attrs={"classes": list(CLASSES), "source": "labels", "lift": lift,
                       "inflation": {k: list(v) for k, v in INFLATION.items()}},
                workers=workers, shard_bytes=shard_bytes, progress=progress,

@@ -23,12 +23,12 @@ def load_stereo_model(path: str | Path, device: str | torch.device = "cpu") -> t
     """Rebuild and load a model written by :func:`save_stereo_model`; raises CheckpointError naming the file."""
     meta = read_model_meta(Path(path))
     if "net" not in meta:
-        raise CheckpointError(f"{path}: not a stereo model file (its meta has no 'net' entry)")
-    net = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["net"].items()}
+        raise CheckpointError(path, "not a stereo model file (its meta has no 'net' entry)")
+    net: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["net"].items()}
     try:
         config = StereoNetConfig(**net)
     except (TypeError, ValueError) as exc:
-        raise CheckpointError(f"{path}: stereo network settings do not match this code: {exc}") from None
+        raise CheckpointError(path, f"stereo network settings do not match this code: {exc}") from None
     model = HD3Stereo(config)
     load_model(Path(path), model, strict=True)
     return model.to(device).eval(), meta

@@ -10,13 +10,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from pipeline.eval.stereo import StereoEvaluator
+from pipeline.eval.stereo import StereoEvaluator, trivial_disparity_priors
 from pipeline.geometry.frames import focal_length, stereo_baseline
 from pipeline.kitti.calib import Calibration
 from pipeline.masks.gt import foreground_mask
-from pipeline.store import DEFAULT_SHARD_BYTES, DEPTH_GT, DISPARITY, FRAMES, MASKS, StoreReader, StoreWriter
 from pipeline.stereo.inference import predict_disparity
 from pipeline.stereo.model import HD3Stereo
+from pipeline.store import DEFAULT_SHARD_BYTES, DEPTH_GT, DISPARITY, FRAMES, MASKS, StoreReader, StoreWriter
 
 
 def infer_store(model: HD3Stereo, classes: list[str], frames: str | Path, masks: str | Path, out: str | Path,
@@ -40,8 +40,7 @@ def infer_store(model: HD3Stereo, classes: list[str], frames: str | Path, masks:
             fr, mk = fr_store.split(split), mk_store.split(split)
             if mk.frame_ids != fr.frame_ids:
                 raise ValueError(f"{masks}: split {split!r} frames differ from {frames}")
-            shape = tuple(int(v) for v in fr.group["left"].shape[1:3])
-            writer = st.split(split, fr.frame_ids, map_shape=shape)  # type: ignore[arg-type]
+            writer = st.split(split, fr.frame_ids, map_shape=fr.map_shape)
             scoring = split == eval_split
             if scoring:
                 evaluator = StereoEvaluator(far_depth=far_depth, bin_width=bin_width)
@@ -58,3 +57,37 @@ def infer_store(model: HD3Stereo, classes: list[str], frames: str | Path, masks:
                     evaluator.add(disp, conf, gt_depth, fg_eval, focal_length(calib)[0], stereo_baseline(calib),
                                   seconds)  # fmt: skip
     return evaluator
+
+
+def evaluate_trivial_baselines(frames: str | Path, depth_gt: str | Path, gt_masks: str | Path, classes: list[str],
+                               gt_kind: str = "sparse", far_depth: float = 20.0,
+                               max_train_frames: int = 200) -> dict[str, dict[str, Any]]:  # fmt: skip
+    """Metrics of the trivial predictors of :func:`trivial_disparity_priors` (fitted on train, scored on
+    val like the network): ``constant`` (median GT disparity) and ``row_median`` (per image row)."""
+    fr_store = StoreReader(frames, FRAMES)
+    gt_store = StoreReader(depth_gt, DEPTH_GT)
+    train_gt = gt_store.split("train")
+    step = max(1, len(train_gt) // max_train_frames)
+    fits = []
+    for i in range(0, len(train_gt), step):
+        calib = Calibration.from_array(fr_store.split("train").frame("calib", i))
+        depth = train_gt.map(gt_kind, i).astype(np.float64)
+        fits.append(np.where(depth > 0, focal_length(calib)[0] * stereo_baseline(calib) / np.maximum(depth, 1e-9),
+                             0).astype(np.float32))  # fmt: skip
+    constant, rows = trivial_disparity_priors(fits)
+    fr, gt, gm = fr_store.split("val"), gt_store.split("val"), StoreReader(gt_masks, MASKS).split("val")
+    evals = {"constant": StereoEvaluator(far_depth), "row_median": StereoEvaluator(far_depth)}
+    for i in range(len(fr)):
+        calib = Calibration.from_array(fr.frame("calib", i))
+        h, w = fr.image_shape(i)
+        fg = foreground_mask(gm.map("instance", i), gm.ragged("instances", i, "type"), classes)
+        preds = {"constant": np.full((h, w), constant, np.float32),
+                 "row_median": np.repeat(rows[:h, None], w, axis=1).astype(np.float32)}  # fmt: skip
+        for name, pred in preds.items():
+            evals[name].add(pred, np.ones_like(pred), gt.map(gt_kind, i), fg, focal_length(calib)[0],
+                            stereo_baseline(calib))  # fmt: skip
+    out = {}
+    for name, ev in evals.items():
+        r = ev.result()
+        out[name] = {k: r[k] for k in ("epe", "d1", "absrel", "silog")}
+    return out

@@ -22,8 +22,8 @@ from torch.utils.data import Dataset
 from pipeline.geometry.frames import focal_length, stereo_baseline
 from pipeline.kitti.calib import Calibration
 from pipeline.masks.gt import foreground_mask
-from pipeline.store import DEPTH_GT, FRAMES, MASKS, StoreReader
 from pipeline.stereo.images import normalize_images
+from pipeline.store import DEPTH_GT, FRAMES, MASKS, StoreReader
 
 
 class StereoFrameSet(Dataset[dict[str, Any]]):

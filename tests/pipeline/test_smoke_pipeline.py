@@ -11,6 +11,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import yaml
 
 from stages.compose_params import compose
 
@@ -37,6 +38,8 @@ def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
     (repo / "params.yaml").write_text(compose(TINY, conf_dir=ROOT / "conf"))
     _run(["git", "init", "-q"], repo)
     _run(["dvc", "repro"], repo)
+    _run(["git", "add", "-A"], repo)
+    _run(["git", "-c", "user.name=test", "-c", "user.email=test@example.invalid", "commit", "-qm", "tiny"], repo)
     return repo
 
 
@@ -64,10 +67,14 @@ def test_stereo_override_reruns_only_stereo_stages(project: Path) -> None:
     params = project / "params.yaml"
     original = params.read_text()
     try:
-        params.write_text(compose([*TINY, "stereo=hd3_single"], conf_dir=ROOT / "conf"))
-        out = _run(["dvc", "repro"], project)
+        # `dvc exp run -S` composes conf/ with the overrides (Hydra) and re-runs only what depends on them
+        overrides = [arg for o in [*TINY, "stereo=hd3_single"] for arg in ("-S", o)]
+        out = _run(["dvc", "exp", "run", *overrides], project)
         ran = set(re.findall(r"Running stage '([^']+)'", out))
         assert ran == {"train_stereo@car", "infer_stereo"}, out
+        assert yaml.safe_load(params.read_text())["stereo"]["name"] == "hd3_single"
+        shown = _run(["dvc", "exp", "show", "--json"], project)
+        assert "hd3_single" in shown and "epe" in shown
         # upstream params changes are seen at the stage that reads them (downstream follows on repro)
         params.write_text(compose([*TINY, "stereo=hd3_single", "depth_gt.method=fast"], conf_dir=ROOT / "conf"))
         assert set(json.loads(_run(["dvc", "status", "--json"], project))) == {"depth_gt"}

@@ -198,7 +198,9 @@ def test_gradient_clipping_bounds_the_update(tmp_path: Path) -> None:
         model.weight.fill_(100.0)  # a huge loss and gradient
     before = torch.cat([p.detach().flatten() for p in model.parameters()]).clone()
     schedule = TrainSchedule(epochs=1, batch_size=14, lr=1.0, grad_clip=0.5)
-    sgd = lambda params, lr: torch.optim.SGD(params, lr=lr)
+    def sgd(params, lr):
+        return torch.optim.SGD(params, lr=lr)
+
     fit(model, ToyRegression(14), mse_loss, schedule, tmp_path, optimizer_factory=sgd)
     after = torch.cat([p.detach().flatten() for p in model.parameters()])
     assert torch.linalg.vector_norm(after - before) == pytest.approx(0.5, rel=1e-5)
