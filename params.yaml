@@ -67,6 +67,7 @@ profile:
     - 384
     swap_flip: true
     grad_clip: null
+    ema_decay: 0.99
     checkpoint_every: 50
     log_every: 5
     num_workers: 0

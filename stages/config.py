@@ -68,6 +68,7 @@ class StereoTrainConfig:
     crop: list[int]
     swap_flip: bool
     grad_clip: float | None
+    ema_decay: float | None
     checkpoint_every: int
     log_every: int
     num_workers: int

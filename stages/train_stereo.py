@@ -99,7 +99,8 @@ def train(group: str, params: dict[str, Any]) -> None:
     schedule = TrainSchedule(
         epochs=tcfg.epochs, batch_size=tcfg.batch_size, lr=tcfg.lr, milestones=tuple(tcfg.milestones),
         gamma=tcfg.gamma, checkpoint_every=tcfg.checkpoint_every, log_every=tcfg.log_every,
-        num_workers=tcfg.num_workers, seed=seed, grad_clip=tcfg.grad_clip, drop_last=True,
+        num_workers=tcfg.num_workers, seed=seed, grad_clip=tcfg.grad_clip, ema_decay=tcfg.ema_decay,
+        drop_last=True,
     )  # fmt: skip
     ckpt_dir = Path(paths.checkpoints_dir) / f"stereo_{group}"
     run_key = {"group": group, "classes": classes, "stereo": params["stereo"], "profile": params["profile"]["stereo"],

@@ -15,6 +15,7 @@ stereo:
   crop: [128, 384]          # pixels (h, w), multiples of 64
   swap_flip: true
   grad_clip: null
+  ema_decay: 0.99             # validate and keep the moving average of the weights (small batches are noisy)
   checkpoint_every: 50      # steps
   log_every: 5
   num_workers: 0

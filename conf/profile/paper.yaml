@@ -15,6 +15,7 @@ stereo:
   crop: [320, 896]
   swap_flip: true
   grad_clip: null
+  ema_decay: null
   checkpoint_every: 500
   log_every: 20
   num_workers: 8

@@ -20,6 +20,7 @@ weights are the caller's (call :func:`~pipeline.train.seeding.seed_everything` b
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import warnings
@@ -62,7 +63,10 @@ class TrainSchedule:
     ``batch_size`` is the global batch (split evenly over DDP ranks); ``milestones`` are epoch counts
     after which the LR is multiplied by ``gamma``; ``checkpoint_every`` is in optimizer steps (0: only
     at epoch ends); ``log_every`` in steps (the logged train losses are means over the window);
-    ``grad_clip`` is a max total gradient L2 norm (None: no clipping); ``deterministic`` selects
+    ``grad_clip`` is a max total gradient L2 norm (None: no clipping); ``ema_decay`` keeps an
+    exponential moving average of the weights (``ema = d * ema + (1 - d) * w`` after every step;
+    buffers are copied), which is then what validation sees and what ``fit`` returns -- it evens out
+    the step-to-step noise of small batches; ``deterministic`` selects
     deterministic kernels (:func:`pipeline.train.seeding.deterministic_mode`, warn-only).
     """
 
@@ -76,6 +80,7 @@ class TrainSchedule:
     num_workers: int = 0
     seed: int = 0
     grad_clip: float | None = None
+    ema_decay: float | None = None
     shuffle: bool = True
     drop_last: bool = False
     deterministic: bool = True
@@ -93,12 +98,14 @@ class TrainSchedule:
             problems.append("checkpoint_every, num_workers and seed must be >= 0")
         if self.grad_clip is not None and not self.grad_clip > 0:
             problems.append("grad_clip must be > 0 or None")
+        if self.ema_decay is not None and not 0 < self.ema_decay < 1:
+            problems.append("ema_decay must be in (0, 1) or None")
         if problems:
             raise ValueError(f"invalid TrainSchedule {self}: " + "; ".join(problems))
 
     def trajectory_settings(self) -> dict[str, Any]:
         """The fields that change the weights a run ends with (a resume must match them)."""
-        keep = ("batch_size", "lr", "milestones", "gamma", "seed", "grad_clip", "shuffle", "drop_last")
+        keep = ("batch_size", "lr", "milestones", "gamma", "seed", "grad_clip", "ema_decay", "shuffle", "drop_last")
         settings = {k: v for k, v in asdict(self).items() if k in keep}
         settings["milestones"] = list(self.milestones)
         return settings
@@ -117,7 +124,8 @@ class StepInfo:
 
 @dataclass(frozen=True)
 class FitResult:
-    """The trained (bare, not DDP-wrapped) model and what happened."""
+    """The trained (bare, not DDP-wrapped) model -- the weight average when ``ema_decay`` is set --
+    and what happened."""
 
     model: nn.Module
     step: int
@@ -158,6 +166,7 @@ class _Run:
     settings: dict[str, Any]
     path: Path
     logger: MetricLogger | None  # None on ranks other than 0
+    ema: nn.Module | None = None  # moving average of the weights (schedule.ema_decay)
     progress: _Progress = field(default_factory=_Progress)
     history: list[dict[str, float]] = field(default_factory=list)
 
@@ -199,9 +208,21 @@ def _save(run: _Run) -> None:
             "run": run.settings,
             "world_size": run.ctx.world_size,
             "history": run.history,
+            "ema": None if run.ema is None else run.ema.state_dict(),
         },
         run.path,
     )
+
+
+def _update_ema(run: _Run) -> None:
+    if run.ema is None or run.schedule.ema_decay is None:
+        return
+    d = run.schedule.ema_decay
+    with torch.no_grad():
+        for avg, w in zip(run.ema.parameters(), run.model.parameters(), strict=True):
+            avg.mul_(d).add_(w.detach(), alpha=1.0 - d)
+        for avg_b, b in zip(run.ema.buffers(), run.model.buffers(), strict=True):
+            avg_b.copy_(b)
 
 
 def _restore(run: _Run, restart_on_mismatch: bool) -> int | None:
@@ -233,6 +254,11 @@ def _restore(run: _Run, restart_on_mismatch: bool) -> int | None:
         raise CheckpointError(
             run.path, f"progress, optimizer or scheduler state does not fit: {err}"
         ) from err
+    if run.ema is not None:
+        if data.get("ema") is None:
+            raise CheckpointError(run.path, "training checkpoint has no weight average (ema_decay was off)")
+        check_state_dict(run.ema, data["ema"], run.path)
+        run.ema.load_state_dict(data["ema"])
     run.model.load_state_dict(data["model"])
     run.progress = progress
     run.history = list(data["history"])
@@ -283,6 +309,7 @@ def _train_epoch(
         if s.grad_clip is not None:
             torch.nn.utils.clip_grad_norm_(params, s.grad_clip)
         run.optimizer.step()
+        _update_ema(run)
         p.step += 1
         p.position += 1
         p.add(values)
@@ -311,9 +338,10 @@ def _end_epoch(run: _Run, val_fn: ValFn | None) -> None:
         metrics = None
         if run.ctx.is_main:
             seed_everything(derive_seed(run.schedule.seed, STREAM_VAL, p.epoch))
-            run.model.eval()
+            evaluated = run.ema if run.ema is not None else run.model
+            evaluated.eval()
             with torch.no_grad():
-                metrics = {f"val/{k}": float(v) for k, v in val_fn(run.model, p.epoch).items()}
+                metrics = {f"val/{k}": float(v) for k, v in val_fn(evaluated, p.epoch).items()}
             run.model.train()
         record.update(broadcast_from_main(metrics, run.ctx))
     run.history.append(record)
@@ -372,6 +400,8 @@ def fit(
         path = Path(checkpoint_dir) / CHECKPOINT_NAME
         main_logger = logger if ctx.is_main else None
         run = _Run(model, model, optimizer, scheduler, schedule, ctx, settings, path, main_logger)
+        if schedule.ema_decay is not None:
+            run.ema = copy.deepcopy(model).requires_grad_(False)
         resumed = _restore(run, restart_on_mismatch) if resume else None
         if ctx.distributed:
             ids = [ctx.device.index] if ctx.device.type == "cuda" else None
@@ -387,4 +417,5 @@ def fit(
         finally:
             if main_logger is not None:
                 main_logger.close()
-    return FitResult(model, run.progress.step, run.progress.epoch, run.history, resumed, path)
+    final = run.ema if run.ema is not None else model
+    return FitResult(final, run.progress.step, run.progress.epoch, run.history, resumed, path)

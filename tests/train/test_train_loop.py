@@ -229,3 +229,39 @@ def test_too_few_samples_for_a_batch_is_an_error(tmp_path: Path) -> None:
     schedule = TrainSchedule(epochs=1, batch_size=32, lr=0.1, drop_last=True)
     with pytest.raises(ValueError, match="14 samples make no batch of 32"):
         fit(nn.Linear(8, 1), ToyRegression(14), mse_loss, schedule, tmp_path)
+
+
+def test_weight_average_is_returned_validated_and_resumed_exactly(tmp_path: Path) -> None:
+    def run(path: Path, on_step: Callable[[StepInfo], None] | None = None) -> tuple[nn.Module, object]:
+        seed_everything(0)
+        model = build_model("linear")
+        schedule = TrainSchedule(epochs=3, batch_size=8, lr=0.05, seed=1, ema_decay=0.9, checkpoint_every=5)
+        result = fit(model, ToyRegression(32), mse_loss, schedule, path, val_fn=val_mse, on_step=on_step)
+        return model, result
+
+    last, ref = run(tmp_path / "ref")
+    # the average trails the last weights: it is a different model, and the one fit returns
+    assert ref.model is not last and not _equal(ref.model, last)
+    # replaying the updates by hand gives the same average
+    seed_everything(0)
+    model = build_model("linear")
+    avg = [p.detach().clone() for p in model.parameters()]
+    schedule = TrainSchedule(epochs=3, batch_size=8, lr=0.05, seed=1)
+
+    def track(_info: StepInfo) -> None:
+        for a, p in zip(avg, model.parameters(), strict=True):
+            a.mul_(0.9).add_(p.detach(), alpha=0.1)
+
+    fit(model, ToyRegression(32), mse_loss, schedule, tmp_path / "manual", on_step=track)
+    for a, p in zip(avg, ref.model.parameters(), strict=True):
+        torch.testing.assert_close(a, p)
+
+    def stop(info: StepInfo) -> None:
+        if info.step == 7:
+            raise _Interrupt
+
+    with pytest.raises(_Interrupt):
+        run(tmp_path / "cut", on_step=stop)
+    _, resumed = run(tmp_path / "cut")
+    assert resumed.resumed_from_step == 5
+    assert _equal(resumed.model, ref.model) and resumed.history == ref.history
