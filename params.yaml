@@ -55,19 +55,19 @@ profile:
     - 1
     - 1
     decoder_channels: 128
-    epochs: 12
+    epochs: 10
     batch_size: 4
     lr: 0.0005
     milestones:
-    - 8
-    - 10
+    - 7
+    - 9
     gamma: 0.5
     crop:
     - 128
     - 384
     swap_flip: true
     grad_clip: null
-    ema_decay: 0.99
+    ema_decay: null
     checkpoint_every: 50
     log_every: 5
     num_workers: 0

@@ -7,15 +7,15 @@ stereo:
   width: 0.25               # channel multiplier of the published HD3 (1.0)
   tree_levels: [1, 1, 1, 1, 1, 1, 1]
   decoder_channels: 128     # at width 1.0 (scaled by width)
-  epochs: 12
+  epochs: 10
   batch_size: 4
   lr: 5.0e-4
-  milestones: [8, 10]
+  milestones: [7, 9]
   gamma: 0.5
   crop: [128, 384]          # pixels (h, w), multiples of 64
   swap_flip: true
   grad_clip: null
-  ema_decay: 0.99             # validate and keep the moving average of the weights (small batches are noisy)
+  ema_decay: null           # e.g. 0.99: validate and keep a moving average of the weights
   checkpoint_every: 50      # steps
   log_every: 5
   num_workers: 0

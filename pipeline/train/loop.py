@@ -65,7 +65,8 @@ class TrainSchedule:
     at epoch ends); ``log_every`` in steps (the logged train losses are means over the window);
     ``grad_clip`` is a max total gradient L2 norm (None: no clipping); ``ema_decay`` keeps an
     exponential moving average of the weights (``ema = d * ema + (1 - d) * w`` after every step;
-    buffers are copied), which is then what validation sees and what ``fit`` returns -- it evens out
+    floating-point buffers such as batch-norm statistics likewise, counters are copied), which is then
+    what validation sees and what ``fit`` returns -- it evens out
     the step-to-step noise of small batches; ``deterministic`` selects
     deterministic kernels (:func:`pipeline.train.seeding.deterministic_mode`, warn-only).
     """
@@ -222,7 +223,10 @@ def _update_ema(run: _Run) -> None:
         for avg, w in zip(run.ema.parameters(), run.model.parameters(), strict=True):
             avg.mul_(d).add_(w.detach(), alpha=1.0 - d)
         for avg_b, b in zip(run.ema.buffers(), run.model.buffers(), strict=True):
-            avg_b.copy_(b)
+            if avg_b.is_floating_point():  # e.g. batch-norm statistics: averaged like the weights
+                avg_b.mul_(d).add_(b, alpha=1.0 - d)
+            else:  # counters
+                avg_b.copy_(b)
 
 
 def _restore(run: _Run, restart_on_mismatch: bool) -> int | None:
