@@ -47,7 +47,7 @@ def map_frames(
             writer = store.split(split, frame_ids, map_shape=shape)
             results = ordered_map(partial(_call, fn, split), range(len(frame_ids)), workers)
             for i, result in enumerate(tqdm(results, total=len(frame_ids), desc=f"{producer} {split}",
-                                            disable=not progress)):  # fmt: skip
+                                            disable=None if progress else True)):  # fmt: skip
                 if on_result is not None:
                     on_result(split, i, result)
                 writer.write(i, **{k: v for k, v in result.items() if not k.startswith("_")})

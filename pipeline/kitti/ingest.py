@@ -64,7 +64,7 @@ def ingest(root: str | Path, splits: list[str], out: str | Path, workers: int = 
             n_points = 0
             n_objects = 0
             items = ordered_map(partial(_load, job), frames, workers)
-            for i, fr in enumerate(tqdm(items, total=len(frames), desc=f"ingest {split}", disable=not progress)):
+            for i, fr in enumerate(tqdm(items, total=len(frames), desc=f"ingest {split}", disable=None if progress else True)):
                 arrays: dict[str, Any] = {"left": fr.left, "right": fr.right, "calib": fr.calib.as_array(),
                                           "lidar": fr.lidar_rect}  # fmt: skip
                 if fr.labels is not None:
