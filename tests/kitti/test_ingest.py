@@ -101,3 +101,22 @@ def test_bad_inputs_name_frame_and_file_and_keep_old_store(tmp_path: Path, kitti
 
     # every failure above left the earlier store intact
     assert len(StoreReader(out, FRAMES).split("val")) == 1
+
+
+def test_testing_split_without_labels(tmp_path: Path, kitti_calib: Calibration) -> None:
+    root = make_root(tmp_path, kitti_calib, [(20, 30), (22, 31), (21, 30)])
+    root.make_dirs("testing")
+    rng = np.random.default_rng(1)
+    for frame in ("000000", "000001"):  # testing ids restart at 000000, as on KITTI
+        write_image(root.image_2("test", frame), rng.integers(0, 255, (20, 30, 3), dtype=np.uint8))
+        write_image(root.image_3("test", frame), rng.integers(0, 255, (20, 30, 3), dtype=np.uint8))
+        write_calib(root.calib("test", frame), kitti_calib)
+        write_velodyne(root.velodyne("test", frame), rng.uniform(-5, 30, (10, 4)).astype(np.float32))
+    write_split(root.split_file("test"), ["000000", "000001"])
+    out = tmp_path / "frames.zarr"
+    summary = ingest(root.root, ["train", "val", "test"], out, workers=1, progress=False)
+    assert summary["splits"]["test"]["objects"] == 0
+    store = StoreReader(out, FRAMES)
+    assert store.split_ids["test"] == ["000000", "000001"]
+    assert store.split("train").has("labels") and not store.split("test").has("labels")
+    assert len(store.split("test").ragged("lidar", 1)) == 10
