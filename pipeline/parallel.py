@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import multiprocessing as mp
+import sys
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -17,12 +18,9 @@ def _init_worker() -> None:
     import cv2
 
     cv2.setNumThreads(1)
-    try:
-        import torch
-
+    torch = sys.modules.get("torch")  # only if the worker's code uses it (importing it costs seconds)
+    if torch is not None:
         torch.set_num_threads(1)
-    except ImportError:  # torch is a dependency, but this module does not need it
-        pass
 
 
 def ordered_map(fn: Callable[[A], R], items: Iterable[A], workers: int, in_flight: int | None = None) -> Iterator[R]:
