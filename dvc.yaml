@@ -33,6 +33,7 @@ stages:
       - stages/depth_gt.py
     params:
       - depth_gt
+      - profile.shard_mb
     outs:
       - ${paths.depth_gt}
     metrics:
@@ -48,6 +49,7 @@ stages:
       - stages/mask_gt.py
     params:
       - mask_gt
+      - profile.shard_mb
     outs:
       - ${paths.masks_gt}
     metrics:
@@ -98,6 +100,7 @@ stages:
     params:
       - masks
       - profile.stereo_groups
+      - profile.shard_mb
       - class_groups
       - stereo_eval
     outs:

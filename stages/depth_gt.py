@@ -1,7 +1,7 @@
 """Stage depth_gt: ``paths.frames`` -> ``paths.depth_gt`` (sparse LiDAR depth, IP-Basic dense depth,
 GT disparity) and ``paths.metrics_dir``/depth_gt.json (density and point statistics).
 
-    python -m stages.depth_gt          # reads params.yaml: depth_gt, profile.workers
+    python -m stages.depth_gt          # reads params.yaml: depth_gt, profile.workers/shard_mb
 """
 
 from __future__ import annotations

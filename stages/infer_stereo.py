@@ -1,7 +1,7 @@
 """Stage infer_stereo: disparity and confidence for every train and val frame, per class group, and
 the stereo measurements on the val split.
 
-    python -m stages.infer_stereo      # reads params.yaml: profile.stereo_groups, masks, stereo_eval
+    python -m stages.infer_stereo      # reads params.yaml: profile.stereo_groups/shard_mb, masks, stereo_eval
 
 Writes ``paths.disparity_dir``/<group>.zarr, ``paths.metrics_dir``/stereo.json (top level: the first
 group of ``profile.stereo_groups``; every group under ``groups``) and the confidence analysis

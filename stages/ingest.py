@@ -1,6 +1,6 @@
 """Stage ingest: a KITTI object root (synthetic or real, per ``data``) -> ``paths.frames`` (zarr).
 
-    python -m stages.ingest            # reads params.yaml: data.root, data.splits, profile.workers
+    python -m stages.ingest            # reads params.yaml: data.root, data.splits, profile.workers/shard_mb
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Stage mask_gt: ``paths.frames`` + ``paths.depth_gt`` -> ``paths.masks_gt`` (instance masks projected
 from the 3D labels) and ``paths.metrics_dir``/masks_gt.json (2D-box coverage per class and distance).
 
-    python -m stages.mask_gt           # reads params.yaml: mask_gt, profile.workers
+    python -m stages.mask_gt           # reads params.yaml: mask_gt, profile.workers/shard_mb
 """
 
 from __future__ import annotations
