@@ -15,11 +15,10 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from pipeline.eval.stereo import StereoEvaluator
-from pipeline.geometry.frames import focal_length, stereo_baseline
+from pipeline.geometry.frames import disparity_to_depth, focal_length, stereo_baseline
 from pipeline.stereo import HD3Stereo, StereoNetConfig, load_hd3_checkpoint, read_hd3_checkpoint, stereo_loss
 from pipeline.stereo.inference import predict_disparity
 from pipeline.stereo.persist import save_stereo_model
@@ -68,9 +67,8 @@ def make_validation(val: StereoFrameSet, far_depth: float, device: str) -> Any:
         for i in range(len(val)):
             s = val[i]
             disp, conf, _ = predict_disparity(model, s["left"], s["right"], s["fg"], device)  # type: ignore[arg-type]
-            gt_disp = s["disparity"]
             fu, b = focal_length(s["calib"])[0], stereo_baseline(s["calib"])
-            gt_depth = np.where(gt_disp > 0, fu * b / np.maximum(gt_disp, 1e-6), 0).astype(np.float32)
+            gt_depth = disparity_to_depth(s["disparity"], fu, b)  # the completed GT, as disparity was made
             ev.add(disp, conf, gt_depth, s["fg"], fu, b)
         r = ev.result()
         return {"epe": r["epe"], "d1": r["d1"], "absrel_fg": r["absrel"]["fg"], "absrel_fg_far": r["absrel"]["fg_far"]}

@@ -50,8 +50,9 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
         assert (data / store / "zarr.json").is_file(), store
     assert (data / "models/stereo/car.pt").is_file()
     metrics = json.loads((data / "metrics/stereo.json").read_text())
-    for key in ("epe", "d1", "seconds_per_frame"):
-        assert metrics[key] is None or metrics[key] >= 0
+    assert metrics["epe"] > 0 and 0 <= metrics["d1"] <= 1 and metrics["seconds_per_frame"] > 0
+    assert metrics["counts"]["disparity"]["all"]["evaluated"] > 0
+    assert metrics["trivial_baselines"]["constant"]["epe"] > 0
     assert set(metrics["absrel"]) == {"all", "fg", "fg_far"} and set(metrics["silog"]) == {"all", "fg", "fg_far"}
     assert "spearman" in metrics["confidence"]
     assert (data / "plots/stereo/confidence_car.csv").read_text().startswith("confidence_lo,")
