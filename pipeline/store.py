@@ -590,4 +590,37 @@ DISPARITY = StoreSchema(
     ),
 )  # fmt: skip
 
-SCHEMAS = {s.name: s for s in (FRAMES, DEPTH_GT, MASKS, DISPARITY)}
+CLOUDS = StoreSchema(
+    name="clouds",
+    version=1,
+    doc="Pseudo-LiDAR clouds of one class group: foreground and ground-plane points (written by stage clouds).",
+    arrays=(
+        ArraySpec("points", "ragged", frame="rect", doc="the frame's kept points",
+                  columns=(Column("values", "float32", (4,), "m, -",
+                                  "x, y, z (rect frame, m), 4th channel: stereo confidence in [0, 1] "
+                                  "(or 1 / reflectance for LiDAR clouds)"),
+                           Column("kind", "uint8", (), "-", "0 = foreground, 1 = ground"))),
+        ArraySpec("plane", "frame", "float64", (4,), "m", "rect",
+                  "ground plane a x + b y + c z + d = 0, unit normal up (b < 0), as KITTI planes/ files"),
+        ArraySpec("plane_fallback", "frame", "bool", (), "-", "True where the fit failed and the nominal plane is used"),
+        ArraySpec("counts", "frame", "int64", (3,), "points", "-", "foreground, ground, total points of the frame"),
+    ),
+)  # fmt: skip
+
+DETECTIONS = StoreSchema(
+    name="detections",
+    version=1,
+    doc="3D detections of one class group (written by stage detect).",
+    arrays=(
+        ArraySpec("boxes", "ragged", frame="rect", doc="the frame's detections after NMS, best first",
+                  columns=(Column("box", "float32", (7,), "m, rad",
+                                  "h, w, l, x, y, z, ry (KITTI camera convention, bottom centre, rect frame)"),
+                           Column("bbox", "float32", (4,), "px", "2D box l, t, r, b of the projected corners, clipped"),
+                           Column("alpha", "float32", (), "rad", "observation angle"),
+                           Column("score", "float32", (), "-", "detection confidence"),
+                           Column("type", "uint8", (), "-", "class index into the root attribute 'classes'"))),
+        ArraySpec("seconds", "frame", "float64", (), "s", "-", "detector time of the frame"),
+    ),
+)  # fmt: skip
+
+SCHEMAS = {s.name: s for s in (FRAMES, DEPTH_GT, MASKS, DISPARITY, CLOUDS, DETECTIONS)}
