@@ -17,3 +17,8 @@ class KittiFormatError(ValueError):
         self.frame = frame
         where = f"frame {frame}: " if frame is not None else ""
         super().__init__(f"{where}{self.path}: {problem}")
+
+    def __reduce__(self) -> tuple[type[KittiFormatError], tuple[str, str, str | None]]:
+        # pickled by its constructor arguments, so an error raised in a worker process reaches the
+        # parent (and the user) unchanged instead of breaking the process pool
+        return (type(self), (self.path, self.problem, self.frame))

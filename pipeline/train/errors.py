@@ -15,3 +15,7 @@ class CheckpointError(ValueError):
         self.path = str(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+    def __reduce__(self) -> tuple[type[CheckpointError], tuple[str, str]]:
+        # pickled by its constructor arguments (the default pickles the message only and fails to rebuild)
+        return (type(self), (self.path, self.problem))

@@ -68,15 +68,24 @@ def test_parallel_ingest_is_identical(tmp_path: Path, kitti_calib: Calibration) 
         np.testing.assert_array_equal(a.ragged("lidar", i), b.ragged("lidar", i))
 
 
-def _expect_failure(root: KittiRoot, out: Path, pattern: str) -> None:
-    with pytest.raises(KittiFormatError, match=pattern):
-        ingest(root.root, ["train", "val"], out, workers=1, progress=False)
+def test_error_survives_a_process_pool() -> None:
+    """A worker's error is pickled back to the parent: it must rebuild with its frame and file."""
+    import pickle
+
+    err = pickle.loads(pickle.dumps(KittiFormatError("root/calib/000003.txt", "calibration is missing P3", "000003")))
+    assert isinstance(err, KittiFormatError) and (err.path, err.frame) == ("root/calib/000003.txt", "000003")
+    assert str(err) == "frame 000003: root/calib/000003.txt: calibration is missing P3"
 
 
-def test_bad_inputs_name_frame_and_file_and_keep_old_store(tmp_path: Path, kitti_calib: Calibration) -> None:
+@pytest.mark.parametrize("workers", [1, 2])
+def test_bad_inputs_name_frame_and_file_and_keep_old_store(tmp_path: Path, kitti_calib: Calibration, workers: int) -> None:
     root = make_root(tmp_path, kitti_calib, [(20, 30), (22, 31), (21, 30)])
     out = tmp_path / "frames.zarr"
     ingest(root.root, ["train", "val"], out, workers=1, progress=False)
+
+    def _expect_failure(root: KittiRoot, out: Path, pattern: str) -> None:
+        with pytest.raises(KittiFormatError, match=pattern):
+            ingest(root.root, ["train", "val"], out, workers=workers, progress=False)
 
     write_image(root.image_3("train", "000001"), np.zeros((22, 32, 3), np.uint8))
     _expect_failure(root, out, r"frame 000001: .*image_2/000001\.png: left image is 22x31 but .*image_3/000001\.png is 22x32")
