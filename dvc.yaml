@@ -4,7 +4,34 @@ stages:
   synthesize:
     cmd: python -m stages.synthesize
     deps:
-      - pipeline/synth
+      - pipeline/__init__.py
+      - pipeline/geometry/__init__.py
+      - pipeline/geometry/boxes.py
+      - pipeline/geometry/calibration.py
+      - pipeline/geometry/frames.py
+      - pipeline/kitti/__init__.py
+      - pipeline/kitti/calib.py
+      - pipeline/kitti/errors.py
+      - pipeline/kitti/images.py
+      - pipeline/kitti/labels.py
+      - pipeline/kitti/layout.py
+      - pipeline/kitti/planes.py
+      - pipeline/kitti/velodyne.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/background.py
+      - pipeline/synth/camera.py
+      - pipeline/synth/config.py
+      - pipeline/synth/frame.py
+      - pipeline/synth/labels.py
+      - pipeline/synth/lidar.py
+      - pipeline/synth/primitives.py
+      - pipeline/synth/raycast.py
+      - pipeline/synth/scene.py
+      - pipeline/synth/shapes.py
+      - pipeline/synth/textures.py
+      - pipeline/synth/writer.py
+      - stages/__init__.py
+      - stages/config.py
       - stages/synthesize.py
     params:
       - data.name
@@ -16,8 +43,26 @@ stages:
     cmd: python -m stages.ingest
     deps:
       - ${data.root}
-      - pipeline/kitti
+      - pipeline/__init__.py
+      - pipeline/geometry/__init__.py
+      - pipeline/geometry/calibration.py
+      - pipeline/geometry/frames.py
+      - pipeline/kitti/__init__.py
+      - pipeline/kitti/calib.py
+      - pipeline/kitti/errors.py
+      - pipeline/kitti/frame.py
+      - pipeline/kitti/images.py
+      - pipeline/kitti/ingest.py
+      - pipeline/kitti/labels.py
+      - pipeline/kitti/layout.py
+      - pipeline/kitti/planes.py
+      - pipeline/kitti/velodyne.py
+      - pipeline/parallel.py
       - pipeline/store.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - stages/__init__.py
+      - stages/config.py
       - stages/ingest.py
     params:
       - data.splits
@@ -29,7 +74,25 @@ stages:
     cmd: python -m stages.depth_gt
     deps:
       - ${paths.frames}
-      - pipeline/depth
+      - pipeline/__init__.py
+      - pipeline/depth/__init__.py
+      - pipeline/depth/completion.py
+      - pipeline/depth/disparity.py
+      - pipeline/depth/ground_truth.py
+      - pipeline/depth/ip_basic.py
+      - pipeline/depth/kernels.py
+      - pipeline/depth/projection.py
+      - pipeline/framewise.py
+      - pipeline/geometry/__init__.py
+      - pipeline/geometry/calibration.py
+      - pipeline/geometry/frames.py
+      - pipeline/jsonio.py
+      - pipeline/parallel.py
+      - pipeline/store.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - stages/__init__.py
+      - stages/config.py
       - stages/depth_gt.py
     params:
       - depth_gt
@@ -45,7 +108,24 @@ stages:
     deps:
       - ${paths.frames}
       - ${paths.depth_gt}
+      - pipeline/__init__.py
+      - pipeline/framewise.py
+      - pipeline/geometry/__init__.py
+      - pipeline/geometry/boxes.py
+      - pipeline/geometry/calibration.py
+      - pipeline/geometry/frames.py
+      - pipeline/jsonio.py
+      - pipeline/kitti/__init__.py
+      - pipeline/kitti/errors.py
+      - pipeline/kitti/labels.py
+      - pipeline/masks/__init__.py
       - pipeline/masks/gt.py
+      - pipeline/parallel.py
+      - pipeline/store.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - stages/__init__.py
+      - stages/config.py
       - stages/mask_gt.py
     params:
       - mask_gt
@@ -64,8 +144,46 @@ stages:
         - ${paths.frames}
         - ${paths.depth_gt}
         - ${paths.masks_gt}
-        - pipeline/stereo
-        - pipeline/train
+        - pipeline/__init__.py
+        - pipeline/eval/__init__.py
+        - pipeline/eval/depth.py
+        - pipeline/eval/stereo.py
+        - pipeline/framewise.py
+        - pipeline/geometry/__init__.py
+        - pipeline/geometry/boxes.py
+        - pipeline/geometry/calibration.py
+        - pipeline/geometry/frames.py
+        - pipeline/kitti/__init__.py
+        - pipeline/kitti/errors.py
+        - pipeline/kitti/labels.py
+        - pipeline/masks/__init__.py
+        - pipeline/masks/gt.py
+        - pipeline/parallel.py
+        - pipeline/stereo/__init__.py
+        - pipeline/stereo/backbone.py
+        - pipeline/stereo/checkpoint.py
+        - pipeline/stereo/correlation.py
+        - pipeline/stereo/decoder.py
+        - pipeline/stereo/density.py
+        - pipeline/stereo/images.py
+        - pipeline/stereo/inference.py
+        - pipeline/stereo/losses.py
+        - pipeline/stereo/model.py
+        - pipeline/stereo/persist.py
+        - pipeline/stereo/training_data.py
+        - pipeline/store.py
+        - pipeline/synth/__init__.py
+        - pipeline/synth/config.py
+        - pipeline/train/__init__.py
+        - pipeline/train/checkpoint.py
+        - pipeline/train/data.py
+        - pipeline/train/distributed.py
+        - pipeline/train/errors.py
+        - pipeline/train/live.py
+        - pipeline/train/loop.py
+        - pipeline/train/seeding.py
+        - stages/__init__.py
+        - stages/config.py
         - stages/train_stereo.py
       params:
         - seed
@@ -93,9 +211,47 @@ stages:
       - ${paths.masks_gt}
       - ${masks.store}
       - ${paths.stereo_models}
-      - pipeline/stereo
-      - pipeline/eval/stereo.py
+      - pipeline/__init__.py
+      - pipeline/eval/__init__.py
       - pipeline/eval/depth.py
+      - pipeline/eval/stereo.py
+      - pipeline/framewise.py
+      - pipeline/geometry/__init__.py
+      - pipeline/geometry/boxes.py
+      - pipeline/geometry/calibration.py
+      - pipeline/geometry/frames.py
+      - pipeline/jsonio.py
+      - pipeline/kitti/__init__.py
+      - pipeline/kitti/errors.py
+      - pipeline/kitti/labels.py
+      - pipeline/masks/__init__.py
+      - pipeline/masks/gt.py
+      - pipeline/parallel.py
+      - pipeline/stereo/__init__.py
+      - pipeline/stereo/backbone.py
+      - pipeline/stereo/checkpoint.py
+      - pipeline/stereo/correlation.py
+      - pipeline/stereo/decoder.py
+      - pipeline/stereo/density.py
+      - pipeline/stereo/images.py
+      - pipeline/stereo/inference.py
+      - pipeline/stereo/losses.py
+      - pipeline/stereo/model.py
+      - pipeline/stereo/persist.py
+      - pipeline/stereo/run.py
+      - pipeline/store.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - pipeline/train/__init__.py
+      - pipeline/train/checkpoint.py
+      - pipeline/train/data.py
+      - pipeline/train/distributed.py
+      - pipeline/train/errors.py
+      - pipeline/train/live.py
+      - pipeline/train/loop.py
+      - pipeline/train/seeding.py
+      - stages/__init__.py
+      - stages/config.py
       - stages/infer_stereo.py
     params:
       - masks

@@ -15,8 +15,8 @@ from pathlib import Path
 
 from pipeline.kitti.ingest import ingest
 from pipeline.store import count_files
-from pipeline.synth import synthesize
 from pipeline.synth.config import SynthConfig
+from pipeline.synth.writer import synthesize
 
 
 def _du(path: Path) -> float:

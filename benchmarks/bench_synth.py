@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.kitti.layout import KittiRoot
-from pipeline.synth import SynthConfig, render_frame, synthesize
 from pipeline.synth.camera import expose, render_view, sample_rig
-from pipeline.synth.frame import build_scene, frame_rng
+from pipeline.synth.config import SynthConfig
+from pipeline.synth.frame import build_scene, frame_rng, render_frame
 from pipeline.synth.labels import make_labels
 from pipeline.synth.lidar import LidarPose, SweepGrid, scan
 from pipeline.synth.raycast import PinholeCamera
-from pipeline.synth.writer import write_frame
+from pipeline.synth.writer import synthesize, write_frame
 
 
 def _timed(fn, repeats: int) -> list[float]:  # type: ignore[no-untyped-def]

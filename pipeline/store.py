@@ -602,7 +602,7 @@ CLOUDS = StoreSchema(
                            Column("kind", "uint8", (), "-", "0 = foreground, 1 = ground"))),
         ArraySpec("plane", "frame", "float64", (4,), "m", "rect",
                   "ground plane a x + b y + c z + d = 0, unit normal up (b < 0), as KITTI planes/ files"),
-        ArraySpec("plane_fallback", "frame", "bool", (), "-", "True where the fit failed and the nominal plane is used"),
+        ArraySpec("plane_fallback", "frame", "bool", (), "-", "-", "True where the fit failed and the nominal plane is used"),
         ArraySpec("counts", "frame", "int64", (3,), "points", "-", "foreground, ground, total points of the frame"),
     ),
 )  # fmt: skip

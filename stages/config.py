@@ -18,7 +18,6 @@ import yaml
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from pipeline.depth.ip_basic import FastOptions, MultiscaleOptions
 from pipeline.synth.config import SynthConfig
 
 T = TypeVar("T")
@@ -122,20 +121,6 @@ class StereoEvalConfig:
 class MasksConfig:
     name: str
     store: str
-
-
-@dataclass(frozen=True)
-class DepthGtConfig:
-    method: str
-    min_depth: float
-    fast: FastOptions = field(default_factory=FastOptions)
-    multiscale: MultiscaleOptions = field(default_factory=MultiscaleOptions)
-
-    def options(self) -> FastOptions | MultiscaleOptions:
-        """The options of the chosen method."""
-        if self.method not in ("fast", "multiscale"):
-            raise ParamsError(f"depth_gt.method must be 'fast' or 'multiscale', got {self.method!r}")
-        return self.fast if self.method == "fast" else self.multiscale
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,27 @@ GT disparity) and ``paths.metrics_dir``/depth_gt.json (density and point statist
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.depth.ground_truth import build_depth_gt
+from pipeline.depth.ip_basic import FastOptions, MultiscaleOptions
 from pipeline.jsonio import to_jsonable, write_json
-from stages.config import DepthGtConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
+from stages.config import ParamsError, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
+
+
+@dataclass(frozen=True)
+class DepthGtConfig:
+    method: str
+    min_depth: float
+    fast: FastOptions = field(default_factory=FastOptions)
+    multiscale: MultiscaleOptions = field(default_factory=MultiscaleOptions)
+
+    def options(self) -> FastOptions | MultiscaleOptions:
+        """The options of the chosen method."""
+        if self.method not in ("fast", "multiscale"):
+            raise ParamsError(f"depth_gt.method must be 'fast' or 'multiscale', got {self.method!r}")
+        return self.fast if self.method == "fast" else self.multiscale
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -12,7 +12,7 @@ import json
 import shutil
 from pathlib import Path
 
-from pipeline.synth import synthesize
+from pipeline.synth.writer import synthesize
 from stages.config import DataConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import depth_to_disparity, focal_length, stereo_baseline
-from pipeline.kitti.calib import Calibration
 
 
 def disparity_from_depth(depth: np.ndarray, calib: Calibration) -> np.ndarray:

@@ -13,7 +13,7 @@ from pipeline.depth.disparity import disparity_from_depth
 from pipeline.depth.ip_basic import FastOptions, MultiscaleOptions
 from pipeline.depth.projection import project_points
 from pipeline.framewise import map_frames
-from pipeline.kitti.calib import Calibration
+from pipeline.geometry.calibration import Calibration
 from pipeline.store import DEFAULT_SHARD_BYTES, DEPTH_GT, FRAMES, StoreReader
 
 

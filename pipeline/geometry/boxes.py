@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import rect_to_velo, velo_to_rect
-from pipeline.kitti.calib import Calibration
 
 BOX_FIELDS = ("h", "w", "l", "x", "y", "z", "ry")
 LIDAR_BOX_FIELDS = ("x", "y", "z", "l", "w", "h", "heading")

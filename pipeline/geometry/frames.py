@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.kitti.calib import Calibration
+from pipeline.geometry.calibration import Calibration
 
 ArrayLike = Any  # np.ndarray or torch.Tensor: the arithmetic-only functions accept either
 

@@ -21,8 +21,8 @@ import numpy as np
 
 from pipeline.framewise import map_frames
 from pipeline.geometry.boxes import points_in_boxes
+from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import focal_length, image_to_rect, stereo_baseline
-from pipeline.kitti.calib import Calibration
 from pipeline.kitti.labels import CLASSES, Labels, columns_to_labels
 from pipeline.store import DEFAULT_SHARD_BYTES, DEPTH_GT, FRAMES, MASKS, StoreReader
 

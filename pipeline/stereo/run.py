@@ -11,8 +11,8 @@ import torch
 from tqdm import tqdm
 
 from pipeline.eval.stereo import StereoEvaluator, trivial_disparity_priors
+from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import focal_length, stereo_baseline
-from pipeline.kitti.calib import Calibration
 from pipeline.masks.gt import foreground_mask
 from pipeline.stereo.inference import predict_disparity
 from pipeline.stereo.model import HD3Stereo

@@ -19,8 +19,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import focal_length, stereo_baseline
-from pipeline.kitti.calib import Calibration
 from pipeline.masks.gt import foreground_mask
 from pipeline.stereo.images import normalize_images
 from pipeline.store import DEPTH_GT, FRAMES, MASKS, StoreReader

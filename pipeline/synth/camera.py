@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 from scipy.special import ndtri
 
-from pipeline.kitti.calib import Calibration
+from pipeline.geometry.calibration import Calibration
 from pipeline.synth.primitives import Primitives, normal_local
 from pipeline.synth.raycast import PinholeCamera, cast_camera
 from pipeline.synth.textures import PAT_GROUND, fbm_2d, ground_sample, material_albedo

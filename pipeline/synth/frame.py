@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.kitti.calib import Calibration
+from pipeline.geometry.calibration import Calibration
 from pipeline.kitti.labels import Labels
 from pipeline.synth import background
 from pipeline.synth import scene as scene_mod

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import velo_to_rect_matrix
-from pipeline.kitti.calib import Calibration
 from pipeline.synth.primitives import KIND_PLANE, Primitives, normal_local
 from pipeline.synth.raycast import cast_rays
 from pipeline.synth.textures import PAT_GROUND, ground_sample

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from pipeline.depth import disparity_from_depth, project_points, project_to_depth_map
+from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import image_to_rect
-from pipeline.kitti.calib import Calibration
 
 # A simple pinhole: f = 100 px, principal point (20, 10), no translation (depth == z exactly).
 P_SIMPLE = np.array([[100.0, 0.0, 20.0, 0.0], [0.0, 100.0, 10.0, 0.0], [0.0, 0.0, 1.0, 0.0]])

@@ -15,7 +15,7 @@ from pipeline.geometry.boxes import (
     points_in_boxes,
     ry_from_alpha,
 )
-from pipeline.kitti.calib import Calibration
+from pipeline.geometry.calibration import Calibration
 
 
 def test_axis_aligned_corners() -> None:

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from pipeline.geometry.boxes import corners_3d
+from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import (
     depth_map_to_points,
     depth_to_disparity,
@@ -17,7 +18,6 @@ from pipeline.geometry.frames import (
     stereo_baseline,
     velo_to_rect,
 )
-from pipeline.kitti.calib import Calibration
 
 
 def simple_calib() -> Calibration:

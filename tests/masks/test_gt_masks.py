@@ -95,7 +95,7 @@ def test_coverage_of_a_box_filling_its_2d_box() -> None:
 
 
 def test_right_view_boxes_and_merged_table() -> None:
-    from pipeline.kitti.calib import Calibration
+    from pipeline.geometry.calibration import Calibration
     from pipeline.masks.gt import InstanceMasks, merge_views, right_view_labels
 
     p3 = P2.copy()

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from pipeline.synth import SynthConfig, SynthFrame, render_frame
+from pipeline.synth.config import SynthConfig
+from pipeline.synth.frame import SynthFrame, render_frame
 
 
 @pytest.fixture(scope="session")

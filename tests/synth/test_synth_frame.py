@@ -8,9 +8,10 @@ import pytest
 
 from pipeline.geometry.boxes import alpha_from_ry, corners_3d, points_in_boxes
 from pipeline.geometry.frames import image_to_rect, rect_to_image, stereo_baseline, velo_to_rect
-from pipeline.synth import SynthConfig, SynthFrame, difficulty, render_frame
 from pipeline.synth.camera import sample_rig
-from pipeline.synth.frame import build_scene, frame_rng
+from pipeline.synth.config import SynthConfig
+from pipeline.synth.frame import SynthFrame, build_scene, frame_rng, render_frame
+from pipeline.synth.labels import difficulty
 
 
 def _bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:

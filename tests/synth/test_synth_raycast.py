@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.synth import SynthConfig
 from pipeline.synth.camera import sample_rig
+from pipeline.synth.config import SynthConfig
 from pipeline.synth.frame import build_scene, frame_rng
 from pipeline.synth.lidar import LidarPose, SweepGrid, angular_tiles
 from pipeline.synth.primitives import (

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.synth import SynthConfig, shapes
+from pipeline.synth import shapes
+from pipeline.synth.config import SynthConfig
 from pipeline.synth.primitives import KIND_BOX, KIND_CYLINDER, KIND_ELLIPSOID, N_MAT
 
 

@@ -14,7 +14,10 @@ from pipeline.kitti.labels import read_labels
 from pipeline.kitti.layout import KittiRoot, check_split_files, read_split
 from pipeline.kitti.planes import read_plane
 from pipeline.kitti.velodyne import read_velodyne
-from pipeline.synth import SynthConfig, render_frame, synthesize, writer
+from pipeline.synth import writer
+from pipeline.synth.config import SynthConfig
+from pipeline.synth.frame import render_frame
+from pipeline.synth.writer import synthesize
 
 TINY = SynthConfig(seed=5, n_train=2, n_val=1, n_test=1, scale=0.25, lidar_azimuth_step_deg=0.5)
 

@@ -1,0 +1,59 @@
+"""Every DVC stage declares every project module its code runs, and no project module it does not run.
+
+A module a stage imports but does not declare leaves the stage "up to date" after an edit there; a
+declared folder with modules the stage never imports re-runs it for unrelated edits.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tests.stage_deps import ROOT, code_deps, covered, import_closure, stage_modules
+
+
+def test_every_stage_runs_a_project_module() -> None:
+    modules = stage_modules()
+    assert set(modules) == set(code_deps()), "every stage's cmd is `python -m stages.<name>`"
+
+
+def test_deps_cover_every_imported_project_module() -> None:
+    deps = code_deps()
+    missing = {
+        stage: sorted(p for p in import_closure(module) if not covered(p, deps[stage]))
+        for stage, module in stage_modules().items()
+    }
+    missing = {stage: paths for stage, paths in missing.items() if paths}
+    assert not missing, f"dvc.yaml deps do not cover the project modules these stages import: {missing}"
+
+
+def test_deps_name_only_modules_the_stage_imports() -> None:
+    extra: dict[str, list[str]] = {}
+    for stage, module in stage_modules().items():
+        closure = import_closure(module)
+        for dep in code_deps()[stage]:
+            path = ROOT / dep
+            files = [f.relative_to(ROOT).as_posix() for f in path.rglob("*.py")] if path.is_dir() else [dep]
+            unused = [f for f in files if f not in closure]
+            if unused:
+                extra.setdefault(stage, []).extend(unused)
+    assert not extra, f"dvc.yaml deps list project modules these stages never import (list files instead): {extra}"
+
+
+def test_closure_follows_relative_lazy_and_submodule_imports(tmp_path: Path) -> None:
+    (tmp_path / "stages").mkdir()
+    (tmp_path / "pipeline" / "geo").mkdir(parents=True)
+    for path, text in {
+        "stages/__init__.py": "",
+        "stages/run.py": "from pipeline.geo import boxes\n\ndef main():\n    import pipeline.lazy\n",
+        "pipeline/__init__.py": "",
+        "pipeline/lazy.py": "",
+        "pipeline/unused.py": "",
+        "pipeline/geo/__init__.py": "from .frames import rect\n",
+        "pipeline/geo/frames.py": "import numpy\nrect = 1\n",
+        "pipeline/geo/boxes.py": "from . import frames\n",
+    }.items():
+        (tmp_path / path).write_text(text)
+    assert import_closure("stages.run", tmp_path) == {
+        "stages/__init__.py", "stages/run.py", "pipeline/__init__.py", "pipeline/lazy.py",
+        "pipeline/geo/__init__.py", "pipeline/geo/frames.py", "pipeline/geo/boxes.py",
+    }  # fmt: skip
