@@ -2,11 +2,11 @@
 
 A port of the semantics of the KITTI object devkit's ``cpp/evaluate_object.cpp``:
 
-* classes Car, Pedestrian, Cyclist; a ground truth counts for a difficulty when its 2D box is at
-  least 40 / 25 / 25 px high, its occlusion at most 0 / 1 / 2 and its truncation at most 0.15 / 0.3 /
+* classes Car, Pedestrian, Cyclist; a ground truth counts for a difficulty when its 2D box is more
+  than 40 / 25 / 25 px high (the devkit ignores ``height <= MIN_HEIGHT``), its occlusion at most 0 / 1 / 2 and its truncation at most 0.15 / 0.3 /
   0.5 (easy / moderate / hard, so moderate includes easy); other GT of the class and the neighbour
   classes (Van for Car, Person_sitting for Pedestrian) are ignored: they may absorb a detection;
-  detections below the height limit are ignored; DontCare regions absorb unmatched detections;
+  detections whose height truncated to an integer is below the limit are ignored; DontCare regions absorb unmatched detections;
 * a match needs an overlap strictly above the minimum: "strict" 0.7 / 0.5 / 0.5 (Car / Pedestrian /
   Cyclist) for every metric, "loose" the same for bbox and 0.5 / 0.25 / 0.25 for bev and 3d;
 * the 41 score thresholds chosen from the true-positive scores, precision interpolated over higher
@@ -21,7 +21,7 @@ Matching and precision live in :mod:`pipeline.eval.kitti_match`, overlaps in
 Command line::
 
     python -m pipeline.eval.kitti --gt LABEL_DIR --det RESULT_DIR [--split FILE] [--classes Car ...] \
-        --out metrics.json
+        [--min-height 40 25 25] --out metrics.json
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ from pipeline.eval import kitti_match as km
 from pipeline.geometry import iou
 from pipeline.kitti.errors import KittiFormatError
 from pipeline.kitti.labels import Labels, read_labels
+from pipeline.kitti.layout import read_split
 
 CLASSES = ("Car", "Pedestrian", "Cyclist")
 NEIGHBOUR_CLASS = {"Car": "Van", "Pedestrian": "Person_sitting"}
@@ -117,23 +118,26 @@ def _flatten(gt: Sequence[Labels], det: Sequence[Labels]) -> _Flat:
     )  # fmt: skip
 
 
-def _flags(flat: _Flat, cls: str, difficulty: int) -> tuple[np.ndarray, np.ndarray]:
-    """The devkit's ``cleanData``: (G,) ``ignored_gt`` and (D,) ``ignored_det`` int8 in {-1, 0, 1}."""
+def _flags(flat: _Flat, cls: str, difficulty: int, min_height: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """The devkit's ``cleanData``: (G,) ``ignored_gt`` and (D,) ``ignored_det`` int8 in {-1, 0, 1}.
+
+    The height rules differ on purpose, as in the devkit: a ground truth is too small when its 2D box
+    height is at most the limit (``height <= MIN_HEIGHT``), a detection when its height, truncated to
+    an integer, is below it (``int(height) < MIN_HEIGHT``).
+    """
     own = flat.gt_type == cls
     neighbour = flat.gt_type == NEIGHBOUR_CLASS.get(cls, "")
     max_trunc = np.asarray(MAX_TRUNCATION[difficulty], flat.gt_truncated.dtype)
     too_hard = (
         (flat.gt_occluded > MAX_OCCLUSION[difficulty])
         | (flat.gt_truncated > max_trunc)
-        | (flat.gt_height < MIN_HEIGHT[difficulty])
+        | (flat.gt_height <= min_height[difficulty])
     )
     ignored_gt = np.full(len(own), -1, np.int8)
     ignored_gt[neighbour | (own & too_hard)] = 1
     ignored_gt[own & ~too_hard] = 0
-    # The devkit truncates the detection height to an integer first; for an integer limit and a
-    # non-negative height, int(h) < limit exactly when h < limit.
     ignored_det = np.where(flat.det_type == cls, 0, -1).astype(np.int8)
-    ignored_det[flat.det_height < MIN_HEIGHT[difficulty]] = 1
+    ignored_det[np.floor(flat.det_height) < min_height[difficulty]] = 1  # heights are |y2 - y1| >= 0
     return ignored_gt, ignored_det
 
 
@@ -177,7 +181,7 @@ def _check_inputs(
 
 def evaluate(
     gt: Sequence[Labels], det: Sequence[Labels], classes: Sequence[str] = CLASSES,
-    frame_ids: Sequence[str] | None = None, curves: bool = False,
+    frame_ids: Sequence[str] | None = None, curves: bool = False, min_height: Sequence[float] = MIN_HEIGHT,
 ) -> dict[str, Any]:  # fmt: skip
     """KITTI AP of detections against ground truth, frame by frame.
 
@@ -187,8 +191,14 @@ def evaluate(
     ``None`` when any detection has alpha -10), ``"n_valid_gt": n[class][difficulty]``,
     ``"min_overlap": [setting][metric][class]``, ``"n_frames"``}, plus with ``curves`` the 41-point
     interpolated curves ``"curves"[class][setting][metric][difficulty]``.
+
+    ``min_height``: the 2D box height limits (px) of easy, moderate and hard, default the devkit's
+    (40, 25, 25); images rendered at a resolution scale s select the same objects with s x those.
+    The result records them as ``"min_height"``.
     """
     _check_inputs(gt, det, classes, frame_ids)
+    if len(min_height) != len(DIFFICULTIES) or not all(h > 0 for h in min_height):
+        raise ValueError(f"min_height must be {len(DIFFICULTIES)} positive pixel heights, got {list(min_height)}")
     flat = _flatten(gt, det)
     compute_aos = not bool(np.any(flat.det_alpha == NO_ALPHA))
     ap: dict[str, Any] = {}
@@ -198,7 +208,7 @@ def evaluate(
         per_diff: list[dict[tuple[str, float], tuple[np.ndarray, np.ndarray]]] = []
         n_valid[cls] = {}
         for d, diff in enumerate(DIFFICULTIES):
-            ignored_gt, ignored_det = _flags(flat, cls, d)
+            ignored_gt, ignored_det = _flags(flat, cls, d, min_height)
             n_valid[cls][diff] = int(np.count_nonzero(ignored_gt == 0))
             runs: dict[tuple[str, float], tuple[np.ndarray, np.ndarray]] = {}
             for setting in MIN_OVERLAP.values():  # a (metric, overlap) shared by settings runs once
@@ -224,7 +234,7 @@ def evaluate(
                 }
                 out_curves[cls][name][metric] = {diff: c.tolist() for diff, c in zip(DIFFICULTIES, curve)}
     result: dict[str, Any] = {
-        "ap": ap, "n_valid_gt": n_valid, "n_frames": len(gt),
+        "ap": ap, "n_valid_gt": n_valid, "n_frames": len(gt), "min_height": [float(h) for h in min_height],
         "min_overlap": {s: {m: {c: v[m][c] for c in classes} for m in BOX_METRICS} for s, v in MIN_OVERLAP.items()},
     }  # fmt: skip
     if curves:
@@ -232,21 +242,9 @@ def evaluate(
     return result
 
 
-def read_split(path: str | Path) -> list[str]:
-    """Frame ids of an ImageSets split file (one id per line, blank lines skipped)."""
-    p = Path(path)
-    try:
-        ids = [line.strip() for line in p.read_text().splitlines() if line.strip()]
-    except FileNotFoundError:
-        raise KittiFormatError(p, "split file not found") from None
-    if not ids:
-        raise KittiFormatError(p, "split file lists no frames")
-    return ids
-
-
 def evaluate_dirs(
     gt_dir: str | Path, det_dir: str | Path, split_ids: Sequence[str] | None = None,
-    classes: Sequence[str] = CLASSES, curves: bool = False,
+    classes: Sequence[str] = CLASSES, curves: bool = False, min_height: Sequence[float] = MIN_HEIGHT,
 ) -> dict[str, Any]:  # fmt: skip
     """:func:`evaluate` on ``gt_dir/<id>.txt`` labels and ``det_dir/<id>.txt`` results.
 
@@ -267,7 +265,7 @@ def evaluate_dirs(
     for i in ids:
         path = det_dir / f"{i}.txt"
         det.append(read_labels(path, with_score=True) if path.exists() else Labels(score=np.zeros(0)))
-    return evaluate(gt, det, classes=classes, frame_ids=ids, curves=curves)
+    return evaluate(gt, det, classes=classes, frame_ids=ids, curves=curves, min_height=min_height)
 
 
 def format_summary(result: dict[str, Any]) -> str:
@@ -296,9 +294,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--classes", nargs="+", default=list(CLASSES), choices=CLASSES)
     parser.add_argument("--out", required=True, help="metrics JSON to write")
     parser.add_argument("--curves", action="store_true", help="also write the 41-point curves")
+    parser.add_argument("--min-height", nargs=3, type=float, default=list(MIN_HEIGHT), metavar=("EASY", "MOD", "HARD"),
+                        help="2D box height limits in pixels (default: the devkit's 40 25 25)")
     args = parser.parse_args(argv)
     split = read_split(args.split) if args.split else None
-    result = evaluate_dirs(args.gt, args.det, split, classes=args.classes, curves=args.curves)
+    if split == []:
+        raise KittiFormatError(args.split, "split file lists no frames")
+    result = evaluate_dirs(args.gt, args.det, split, classes=args.classes, curves=args.curves,
+                           min_height=args.min_height)  # fmt: skip
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")

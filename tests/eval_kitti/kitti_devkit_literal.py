@@ -95,7 +95,7 @@ def clean_data(cls: str, gt: list[dict], det: list[dict], diff: int):
         else:
             valid = -1
         max_trunc = np.asarray(MAX_TRUNCATION[diff], dtype=np.asarray(g["trunc"]).dtype)
-        ignore = g["occ"] > MAX_OCCLUSION[diff] or g["trunc"] > max_trunc or height < MIN_HEIGHT[diff]
+        ignore = g["occ"] > MAX_OCCLUSION[diff] or g["trunc"] > max_trunc or height <= MIN_HEIGHT[diff]
         if valid == 1 and not ignore:
             i_gt.append(0)
             n_gt += 1

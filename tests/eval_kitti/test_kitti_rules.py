@@ -169,9 +169,11 @@ def test_empty_frames():
 def test_difficulty_assignment():
     # (2D height px, occlusion, truncation) -> counted in (easy, moderate, hard)
     cases = [
-        ((40.0, 0, 0.0), (1, 1, 1)),  # exactly the height limit counts (devkit: height < 40 is ignored)
+        ((40.5, 0, 0.0), (1, 1, 1)),
+        ((40.0, 0, 0.0), (0, 1, 1)),  # exactly the height limit is ignored (devkit: height <= 40)
         ((39.5, 0, 0.0), (0, 1, 1)),
-        ((25.0, 1, 0.3), (0, 1, 1)),  # truncation exactly 0.3 counts
+        ((25.5, 1, 0.3), (0, 1, 1)),  # truncation exactly 0.3 counts
+        ((25.0, 0, 0.0), (0, 0, 0)),
         ((24.5, 0, 0.0), (0, 0, 0)),
         ((50.0, 2, 0.0), (0, 0, 1)),
         ((50.0, 0, 0.15), (1, 1, 1)),
@@ -184,6 +186,47 @@ def test_difficulty_assignment():
         gt = table([obj("Car", bbox=(100, 100, 200, 100 + height), trunc=trunc, occ=occ)])
         n = evaluate([gt], [Labels()])["n_valid_gt"]["Car"]
         assert (n["easy"], n["moderate"], n["hard"]) == counted, (height, occ, trunc)
+
+
+@pytest.mark.parametrize("limit_index", [0, 1])
+@pytest.mark.parametrize("offset", [-0.5, 0.0, 0.5])
+def test_ground_truth_height_at_under_and_over_each_limit(limit_index: int, offset: float):
+    """GT of height h counts when h > limit (easy 40, moderate/hard 25): at the limit it is ignored."""
+    limit = (40.0, 25.0)[limit_index]
+    height = limit + offset
+    gt = table([obj("Car", bbox=(100, 100, 200, 100 + height))])
+    n = evaluate([gt], [Labels()])["n_valid_gt"]["Car"]
+    counted = height > limit
+    if limit_index == 0:
+        assert n["easy"] == int(counted) and n["moderate"] == 1
+    else:
+        assert n["easy"] == 0 and n["moderate"] == n["hard"] == int(counted)
+
+
+@pytest.mark.parametrize("height, ignored_in_moderate", [(24.0, True), (24.9, True), (25.0, False), (25.1, False)])
+def test_detection_height_is_truncated_then_compared_with_less_than(height: float, ignored_in_moderate: bool):
+    """A stray detection of height h is ignored when int(h) < 25; else it is a false positive (AP 50)."""
+    stray = as_det(obj(**ELSEWHERE), 0.9, bbox=(300, 100, 400, 100 + height))
+    result = evaluate(*replicate([CAR], [as_det(CAR, 0.9), stray]))
+    assert ap(result, diff="moderate") == (100.0 if ignored_in_moderate else 50.0)
+    assert ap(result, diff="easy") == 100.0  # below 40 px in every case
+
+
+def test_scaled_height_limits_select_the_objects_of_a_scaled_image():
+    """Half-resolution images: limits 20 / 12.5 / 12.5 px count the objects the devkit counts at full size."""
+    heights = [20.0, 20.5, 12.5, 13.0]
+    gt = table([obj("Car", bbox=(100 * k, 100, 100 * k + 50, 100 + h)) for k, h in enumerate(heights)])
+    full = table([obj("Car", bbox=(200 * k, 200, 200 * k + 100, 200 + 2 * h)) for k, h in enumerate(heights)])
+    scaled = evaluate([gt], [Labels()], min_height=(20.0, 12.5, 12.5))
+    assert scaled["n_valid_gt"]["Car"] == evaluate([full], [Labels()])["n_valid_gt"]["Car"]
+    assert scaled["n_valid_gt"]["Car"] == {"easy": 1, "moderate": 3, "hard": 3}
+    assert scaled["min_height"] == [20.0, 12.5, 12.5]
+    # a stray detection 12.9 px high: int(12.9) = 12 < 12.5, ignored (at full size 25.8 -> 25, kept)
+    stray = as_det(obj(**ELSEWHERE), 0.9, bbox=(300, 100, 400, 112.9))
+    one = evaluate(*replicate([CAR], [as_det(CAR, 0.9), stray]), min_height=(20.0, 12.5, 12.5))
+    assert ap(one, diff="moderate") == 100.0
+    with pytest.raises(ValueError, match="min_height"):
+        evaluate([gt], [Labels()], min_height=(40.0, 25.0))
 
 
 def test_too_hard_ground_truth_absorbs_its_detection():
