@@ -6,13 +6,12 @@ GT disparity) and ``paths.metrics_dir``/depth_gt.json (density and point statist
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.depth.ground_truth import build_depth_gt
 from pipeline.depth.ip_basic import FastOptions, MultiscaleOptions
-from pipeline.jsonio import to_jsonable, write_json
+from pipeline.jsonio import write_json
 from stages.config import ParamsError, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
 
@@ -38,8 +37,11 @@ def main(argv: list[str] | None = None) -> None:
     profile = load_section(params, "profile", ProfileConfig)
     stats = build_depth_gt(paths.frames, paths.depth_gt, cfg.method, cfg.options(), cfg.min_depth,
                            workers=profile.workers, shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
-    write_json(Path(paths.metrics_dir) / "depth_gt.json", stats)
-    print(json.dumps(to_jsonable(stats), indent=2))
+    metrics = Path(paths.metrics_dir) / "depth_gt.json"
+    write_json(metrics, stats)
+    for split, st in stats.items():
+        print(f"depth_gt {split}: {int(st['frames'])} frames, sparse density {st['sparse_density']:.3f}, "
+              f"dense coverage {st['dense_coverage']:.3f} ({metrics})")
 
 
 if __name__ == "__main__":

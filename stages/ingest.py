@@ -5,8 +5,6 @@
 
 from __future__ import annotations
 
-import json
-
 from pipeline.kitti.ingest import ingest
 from stages.config import DataConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
@@ -19,7 +17,9 @@ def main(argv: list[str] | None = None) -> None:
     profile = load_section(params, "profile", ProfileConfig)
     summary = ingest(data.root, data.splits, paths.frames, workers=profile.workers,
                      shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
-    print(json.dumps(summary, indent=2))
+    for split, st in summary["splits"].items():
+        print(f"ingest {split}: {st['frames']} frames, {st['objects']} objects, {st['points']} LiDAR points, "
+              f"maps {st['map_shape'][0]}x{st['map_shape'][1]} -> {paths.frames}")
 
 
 if __name__ == "__main__":

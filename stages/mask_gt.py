@@ -6,10 +6,9 @@ from the 3D labels) and ``paths.metrics_dir``/masks_gt.json (2D-box coverage per
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from pipeline.jsonio import to_jsonable, write_json
+from pipeline.jsonio import write_json
 from pipeline.masks.gt import build_masks_gt
 from stages.config import MaskGtConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
@@ -22,8 +21,24 @@ def main(argv: list[str] | None = None) -> None:
     profile = load_section(params, "profile", ProfileConfig)
     coverage = build_masks_gt(paths.frames, paths.depth_gt, paths.masks_gt, lift=cfg.lift,
                               workers=profile.workers, shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
-    write_json(Path(paths.metrics_dir) / "masks_gt.json", {"coverage": coverage})
-    print(json.dumps(to_jsonable(coverage), indent=2))
+    metrics = Path(paths.metrics_dir) / "masks_gt.json"
+    write_json(metrics, {"coverage": coverage})
+    print(summary(coverage, metrics))
+
+
+def summary(coverage: dict[str, dict[str, dict[str, dict[str, float]]]], metrics: Path) -> str:
+    """One line per split: objects and mean 2D-box coverage per class (all distances pooled)."""
+    lines = []
+    for split, classes in coverage.items():
+        parts = []
+        for cls, bands in sorted(classes.items()):
+            n = sum(int(b["objects"]) for b in bands.values())
+            if n:
+                mean = sum(b["mean_coverage"] * b["objects"] for b in bands.values()) / n
+                parts.append(f"{cls} {n} ({mean:.2f})")
+        lines.append(f"mask_gt {split}: objects (mean box coverage): {', '.join(parts) or 'none'}")
+    lines.append(f"per class and distance: {metrics}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -48,7 +48,7 @@ def build_depth_gt(frames: str | Path, out: str | Path, method: str, options: Fa
     ids = {s: store.split_ids[s] for s in chosen}
     shapes = {s: store.split(s).map_shape for s in chosen}
     stats: dict[str, dict[str, float]] = {s: {"frames": 0, "sparse_density": 0.0, "dense_coverage": 0.0,
-                                              "kept": 0, "too_near": 0, "outside": 0, "occluded": 0}
+                                              "kept": 0, "not_in_front": 0, "outside": 0, "occluded": 0}
                                           for s in chosen}  # fmt: skip
 
     def collect(split: str, _i: int, result: dict[str, Any]) -> None:
@@ -56,7 +56,7 @@ def build_depth_gt(frames: str | Path, out: str | Path, method: str, options: Fa
         st["frames"] += 1
         st["sparse_density"] += float((result["sparse"] > 0).mean())
         st["dense_coverage"] += float(result["valid"].mean())
-        for key in ("kept", "too_near", "outside", "occluded"):
+        for key in ("kept", "not_in_front", "outside", "occluded"):
             st[key] += result["_counts"][key]
 
     fn = partial(_frame_depth, str(frames), method, dataclasses.asdict(options), min_depth)

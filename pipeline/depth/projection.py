@@ -25,7 +25,7 @@ class ProjectionCounts:
 
     n_points: int
     kept: int  # the nearest point of its pixel: written to the map
-    too_near: int  # depth <= min_depth (behind or at the camera)
+    not_in_front: int  # depth <= min_depth: behind the camera (half of a 360-degree scan) or closer than min_depth
     outside: int  # in front of the camera but outside the image
     occluded: int  # in the image but behind a nearer point of the same pixel
 
@@ -83,7 +83,7 @@ def project_points(
     counts = ProjectionCounts(
         n_points=n,
         kept=kept,
-        too_near=int(n - np.count_nonzero(in_front)),
+        not_in_front=int(n - np.count_nonzero(in_front)),
         outside=int(np.count_nonzero(~inside)),
         occluded=int(pixel.size - kept),
     )

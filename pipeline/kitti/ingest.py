@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from pipeline.kitti.frame import KittiFrame, read_frame, stereo_pair_size
 from pipeline.kitti.labels import CLASSES, labels_to_columns
-from pipeline.kitti.layout import KittiRoot, check_split_files, read_split
+from pipeline.kitti.layout import KittiRoot, check_split_files, split_frames
 from pipeline.parallel import ordered_map
 from pipeline.store import DEFAULT_SHARD_BYTES, FRAMES, StoreWriter, count_files
 
@@ -42,13 +42,14 @@ def ingest(root: str | Path, splits: list[str], out: str | Path, workers: int = 
            shard_bytes: int = DEFAULT_SHARD_BYTES, progress: bool = True) -> dict[str, Any]:  # fmt: skip
     """Read ``splits`` of the KITTI root into the store ``out``; returns a summary (counts, timings).
 
+    The test split without ``ImageSets/test.txt`` is every image of ``testing/image_2``.
     A split's ``planes/`` and ``semantic/`` extras are ingested when their directory exists (then every
     frame must have its file). Labels are read for splits under ``training/``.
     """
     kroot = KittiRoot(root)
     if not kroot.root.is_dir():
         raise FileNotFoundError(f"KITTI root {kroot.root} does not exist (set data.root)")
-    frame_lists = {split: read_split(kroot.split_file(split)) for split in splits}
+    frame_lists = {split: split_frames(kroot, split) for split in splits}
     for split, frames in frame_lists.items():
         check_split_files(kroot, split, frames, need_labels=kroot.has_labels(split))
     summary: dict[str, Any] = {"splits": {}}

@@ -96,6 +96,19 @@ def read_split(path: str | Path) -> list[str]:
     return ids
 
 
+def split_frames(root: KittiRoot, split: str) -> list[str]:
+    """The frame ids of ``split``: its ``ImageSets/<split>.txt``; for ``test`` without that file (KITTI
+    ships none), every ``testing/image_2/*.png`` in id order."""
+    path = root.split_file(split)
+    if split == "test" and not path.exists():
+        images = root.subset_dir(split) / "image_2"
+        frames = sorted(p.stem for p in images.glob("*.png")) if images.is_dir() else []
+        if not frames:
+            raise KittiFormatError(path, f"split file not found, and {images} holds no images to list instead")
+        return [f"{int(f):06d}" for f in frames if f.isdigit()]
+    return read_split(path)
+
+
 def write_split(path: str | Path, frames: list[str]) -> None:
     """Write frame ids one per line (6-digit)."""
     Path(path).write_text("".join(f"{int(f):06d}\n" for f in frames))

@@ -36,7 +36,7 @@ def test_counts_partition_the_points() -> None:
         ]
     )
     depth, counts = project_points(pts, P_SIMPLE, SHAPE)
-    assert (counts.n_points, counts.kept, counts.too_near, counts.outside, counts.occluded) == (8, 2, 3, 2, 1)
+    assert (counts.n_points, counts.kept, counts.not_in_front, counts.outside, counts.occluded) == (8, 2, 3, 2, 1)
     assert np.count_nonzero(depth) == 2
     assert depth[7, 5] == pytest.approx(8.0) and depth[3, 30] == pytest.approx(5.0)
 
@@ -125,5 +125,5 @@ def test_synthetic_scan_looks_like_a_projected_hdl64_sweep() -> None:
     depth, counts = project_points(synthetic_scan(0), KITTI_LIKE_P2, KITTI_IMAGE_SHAPE)
     assert 0.02 < np.count_nonzero(depth) / depth.size < 0.08  # KITTI: about 4-6 % of the pixels
     assert counts.outside > 0  # beams below the image bottom
-    assert counts.kept + counts.occluded + counts.outside + counts.too_near == counts.n_points
+    assert counts.kept + counts.occluded + counts.outside + counts.not_in_front == counts.n_points
     assert depth.max() < 80.0

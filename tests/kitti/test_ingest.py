@@ -127,5 +127,9 @@ def test_testing_split_without_labels(tmp_path: Path, kitti_calib: Calibration) 
     assert summary["splits"]["test"]["objects"] == 0
     store = StoreReader(out, FRAMES)
     assert store.split_ids["test"] == ["000000", "000001"]
+    # KITTI ships no ImageSets/test.txt: the test split is then every image of testing/image_2
+    root.split_file("test").unlink()
+    ingest(root.root, ["train", "val", "test"], out, workers=1, progress=False)
+    assert StoreReader(out, FRAMES).split_ids["test"] == ["000000", "000001"]
     assert store.split("train").has("labels") and not store.split("test").has("labels")
     assert len(store.split("test").ragged("lidar", 1)) == 10
