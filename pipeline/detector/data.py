@@ -1,0 +1,246 @@
+"""Detector input: per-frame clouds and GT boxes, PointRCNN's point sampling, augmentation, GT database.
+
+A *sample* is a dict: ``points`` (N, 4) float32 rect-frame metres + the 4th channel (confidence),
+``boxes`` (G, 7) float64 camera boxes of the group's classes, ``box_class`` (G,) int64 class index in
+the group, ``plane`` (4,) ground plane ``a x + b y + c z + d = 0`` (rect frame), ``index`` (frame).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.detector.config import SIMILAR_TYPE, AugmentConfig
+from pipeline.geometry.boxes import points_in_boxes, wrap_angle
+from pipeline.geometry.iou import box3d_overlap
+from pipeline.kitti.labels import Labels, columns_to_labels
+from pipeline.store import CLOUDS, FRAMES, StoreError, StoreReader
+
+# PointRCNN's PC_AREA_SCOPE: x, y, z ranges in the rect camera frame (metres).
+AREA_SCOPE = ((-40.0, 40.0), (-1.0, 3.0), (0.0, 70.4))
+
+
+class DetectorInputError(ValueError):
+    """A cloud or label the detector cannot use (names the frame and the store)."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+
+
+def crop_to_scope(points: np.ndarray) -> np.ndarray:
+    """(N, C) rect-frame points -> those inside :data:`AREA_SCOPE`."""
+    ok = np.ones(len(points), bool)
+    for k, (lo, hi) in enumerate(AREA_SCOPE):
+        ok &= (points[:, k] >= lo) & (points[:, k] <= hi)
+    return points[ok]
+
+
+def sample_points(points: np.ndarray, num: int, rng: np.random.Generator, far_depth: float = 40.0) -> np.ndarray:
+    """PointRCNN's input sampling to exactly ``num`` points (indices into ``points``).
+
+    More points: every point with depth z >= ``far_depth`` is kept, the rest filled by near points
+    drawn without replacement; when the far points alone exceed ``num`` (dense pseudo-LiDAR), a plain
+    random choice without replacement (OpenPCDet's fallback). Fewer: all points plus extra duplicates
+    drawn from the index list. The result is shuffled. An empty cloud is an error for the caller.
+    """
+    n = len(points)
+    if n == 0:
+        raise ValueError("cannot sample points from an empty cloud")
+    if n >= num:
+        far = np.flatnonzero(points[:, 2] >= far_depth)
+        near = np.flatnonzero(points[:, 2] < far_depth)
+        if len(far) > num:
+            choice = rng.choice(n, num, replace=False)
+        else:
+            choice = np.concatenate([far, rng.choice(near, num - len(far), replace=False)])
+    else:
+        extra = rng.choice(n, num - n, replace=num - n > n)
+        choice = np.concatenate([np.arange(n), extra])
+    return rng.permutation(choice)
+
+
+def labels_to_targets(labels: Labels, classes: tuple[str, ...], train: bool) -> tuple[np.ndarray, np.ndarray]:
+    """GT boxes (G, 7) and class indices (G,) of the group's ``classes``; in training, similar types
+    (Van as Car, Person_sitting as Pedestrian) are included as PointRCNN does."""
+    names = [SIMILAR_TYPE.get(t, t) if train else t for t in labels.type]
+    keep = np.array([n in classes for n in names], bool)
+    cls = np.array([classes.index(n) for n, k in zip(names, keep) if k], np.int64)
+    return labels.boxes()[keep], cls
+
+
+@dataclass
+class CloudSet:
+    """Clouds of one split (clouds store) with the group's GT from the frames store."""
+
+    clouds_path: str | Path
+    frames_path: str | Path
+    split: str
+    classes: tuple[str, ...]
+    train: bool
+
+    def __post_init__(self) -> None:
+        self._clouds = StoreReader(self.clouds_path, CLOUDS).split(self.split)
+        frames = StoreReader(self.frames_path, FRAMES).split(self.split)
+        self.frame_ids = self._clouds.frame_ids
+        if frames.frame_ids != self.frame_ids:
+            raise StoreError(f"{self.clouds_path}: split {self.split!r} frames differ from {self.frames_path}")
+        self._frames = frames
+        self.has_labels = frames.has("labels")
+
+    def __len__(self) -> int:
+        return len(self.frame_ids)
+
+    def labels(self, i: int) -> Labels:
+        if not self.has_labels:
+            return Labels()
+        return columns_to_labels(self._frames.ragged("labels", i, "values"), self._frames.ragged("labels", i, "type"))
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        pts = np.asarray(self._clouds.ragged("points", i, "values"), np.float32)
+        if pts.ndim != 2 or pts.shape[1] != 4:
+            raise DetectorInputError(
+                f"frame {self.frame_ids[i]} of {self.clouds_path} ({self.split}): points must be (M, 4) "
+                f"x, y, z, confidence; got {pts.shape}"
+            )
+        boxes, cls = labels_to_targets(self.labels(i), self.classes, self.train)
+        return {"points": pts, "boxes": boxes, "box_class": cls, "plane": np.asarray(self._clouds.frame("plane", i)),
+                "index": i}  # fmt: skip
+
+
+def check_confidence(points: np.ndarray, frame: str, source: str) -> None:
+    """A model trained with the confidence channel needs a real one: values in [0, 1], not all equal
+    to one constant (a cloud written without confidence has its 4th channel constant)."""
+    c = points[:, 3]
+    if len(c) and (not np.all(np.isfinite(c)) or c.min() < 0 or c.max() > 1):
+        raise DetectorInputError(f"frame {frame} of {source}: the confidence channel is outside [0, 1]")
+
+
+# ---------------------------------------------------------------------------------------------------
+# GT sampling database and augmentation
+# ---------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class GTDatabase:
+    """Points of every GT object of the train split (in the rect frame, where they were seen)."""
+
+    boxes: np.ndarray  # (D, 7)
+    box_class: np.ndarray  # (D,)
+    points: list[np.ndarray]  # D arrays (M_d, 4)
+
+    @classmethod
+    def build(cls, dataset: CloudSet, min_points: int = 5) -> GTDatabase:
+        boxes, classes, points = [], [], []
+        for i in range(len(dataset)):
+            s = dataset[i]
+            if len(s["boxes"]) == 0:
+                continue
+            inside = points_in_boxes(s["points"][:, :3], s["boxes"])
+            for g in range(len(s["boxes"])):
+                p = s["points"][inside[:, g]]
+                if len(p) >= min_points:
+                    boxes.append(s["boxes"][g])
+                    classes.append(int(s["box_class"][g]))
+                    points.append(p)
+        return cls(np.array(boxes, np.float64).reshape(-1, 7), np.array(classes, np.int64), points)
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+def _plane_height(plane: np.ndarray, x: float, z: float) -> float | None:
+    a, b, c, d = (float(v) for v in plane)
+    if not np.isfinite([a, b, c, d]).all() or abs(b) < 1e-6:
+        return None
+    return (-d - a * x - c * z) / b
+
+
+def gt_sample(sample: dict[str, Any], db: GTDatabase, cfg: AugmentConfig, rng: np.random.Generator) -> dict[str, Any]:
+    """Paste extra database objects into the frame (PointRCNN's ``gt_aug``): each keeps its x, z and is
+    put on the frame's ground plane; it must not collide (3D IoU 0 with every box grown by 0.5 m in w
+    and l); the frame's points inside the new box (2 m taller) are removed."""
+    if len(db) == 0:
+        return sample
+    n_extra = int(rng.integers(cfg.gt_sample_range[0], cfg.gt_sample_range[1]))
+    hard = np.flatnonzero(np.array([len(p) <= cfg.hard_max_points for p in db.points]))
+    easy = np.flatnonzero(np.array([len(p) > cfg.hard_max_points for p in db.points]))
+    boxes, cls, pts = list(sample["boxes"]), list(sample["box_class"]), sample["points"]
+    added: list[np.ndarray] = []
+    for _ in range(cfg.gt_sample_tries):
+        if len(added) >= n_extra:
+            break
+        pool = hard if (len(hard) and (rng.random() < cfg.hard_fraction or not len(easy))) else easy
+        d = int(pool[rng.integers(len(pool))])
+        box = db.boxes[d].copy()
+        y = _plane_height(sample["plane"], box[3], box[5])
+        if y is None:
+            y = box[4]
+        move = box[4] - y
+        box[4] = y
+        if not (AREA_SCOPE[0][0] <= box[3] <= AREA_SCOPE[0][1] and AREA_SCOPE[2][0] <= box[5] <= AREA_SCOPE[2][1]):
+            continue
+        if boxes:
+            grown = np.array(boxes, np.float64).reshape(-1, 7).copy()
+            grown[:, 1:3] += 0.5
+            cand = box.copy()
+            cand[1:3] += 0.5
+            if np.any(box3d_overlap(cand[None], grown) > 0):
+                continue
+        obj = db.points[d].copy()
+        obj[:, 1] -= move
+        tall = box.copy()
+        tall[0] += 2.0
+        pts = pts[~points_in_boxes(pts[:, :3], tall[None])[:, 0]]
+        added.append(obj)
+        boxes.append(box)
+        cls.append(int(db.box_class[d]))
+    if not added:
+        return sample
+    out = dict(sample)
+    out["points"] = np.concatenate([pts, *added]).astype(np.float32)
+    out["boxes"] = np.array(boxes, np.float64).reshape(-1, 7)
+    out["box_class"] = np.array(cls, np.int64)
+    return out
+
+
+def global_augment(sample: dict[str, Any], cfg: AugmentConfig, rng: np.random.Generator) -> dict[str, Any]:
+    """Rotation about the camera y axis in [-rotation, rotation], scaling in ``cfg.scale`` and a
+    horizontal flip (x -> -x, ry -> pi - ry) with probability 0.5, applied to points and boxes."""
+    pts = sample["points"].copy()
+    boxes = sample["boxes"].copy().reshape(-1, 7)
+    angle = rng.uniform(-cfg.rotation, cfg.rotation)
+    c, s = np.cos(angle), np.sin(angle)
+    # rotation about y by ``angle`` (object heading ry -> ry + angle): x' = x c + z s, z' = -x s + z c
+    for arr in (pts, boxes[:, 3:6]):
+        x, z = arr[:, 0].copy(), arr[:, 2].copy()
+        arr[:, 0] = x * c + z * s
+        arr[:, 2] = -x * s + z * c
+    boxes[:, 6] = boxes[:, 6] + angle
+    k = rng.uniform(*cfg.scale)
+    pts[:, :3] *= k
+    boxes[:, :6] *= k
+    if cfg.flip and rng.random() < 0.5:
+        pts[:, 0] = -pts[:, 0]
+        boxes[:, 3] = -boxes[:, 3]
+        boxes[:, 6] = np.pi - boxes[:, 6]
+    boxes[:, 6] = wrap_angle(boxes[:, 6])
+    out = dict(sample)
+    out["points"], out["boxes"] = pts.astype(np.float32), boxes
+    return out
+
+
+def prepare_input(points: np.ndarray, num_points: int, use_confidence: bool, rng: np.random.Generator) -> np.ndarray:
+    """Crop to the area scope, sample ``num_points``, select channels: (num_points, 3 [+ 1]) float32.
+
+    The confidence channel is fed shifted by -0.5 (as PointRCNN feeds its intensity channel).
+    """
+    p = crop_to_scope(points)
+    if len(p) == 0:
+        raise ValueError("no point inside the detector's area scope")
+    p = p[sample_points(p, num_points, rng)]
+    if use_confidence:
+        return np.column_stack([p[:, :3], p[:, 3] - 0.5]).astype(np.float32)
+    return np.ascontiguousarray(p[:, :3], np.float32)

@@ -1,0 +1,203 @@
+"""PointRCNN networks: the PointNet++ MSG backbone with the RPN heads, and the RCNN refinement net.
+
+Points are (B, N, 3) rect-frame metres (any frame for the RCNN: its input is canonical); features
+are channel-first (B, C, N). Index ops (FPS, ball query, three-NN) come from
+:mod:`pipeline.detector.ops` and carry no gradient; grouping and interpolation do.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from pipeline.detector import ops
+from pipeline.detector.coder import BinLayout
+from pipeline.detector.config import DetectorNetConfig
+
+
+def _w(c: int, width: float) -> int:
+    return max(8, int(round(c * width)))
+
+
+def _mlp2d(channels: list[int], bn: bool = True) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for a, b in zip(channels[:-1], channels[1:]):
+        layers += [nn.Conv2d(a, b, 1, bias=not bn)] + ([nn.BatchNorm2d(b)] if bn else []) + [nn.ReLU(inplace=True)]
+    return nn.Sequential(*layers)
+
+
+def _mlp1d(channels: list[int], bn: bool = True) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for a, b in zip(channels[:-1], channels[1:]):
+        layers += [nn.Conv1d(a, b, 1, bias=not bn)] + ([nn.BatchNorm1d(b)] if bn else []) + [nn.ReLU(inplace=True)]
+    return nn.Sequential(*layers)
+
+
+class SetAbstractionMSG(nn.Module):
+    """FPS ``npoint`` centres (all points when ``npoint`` is None: global pooling), ball-query groups at
+    each radius, relative xyz (metres, not divided by the radius) concatenated to the features, shared
+    MLP, max over the group; scales concatenated."""
+
+    def __init__(self, npoint: int | None, radii: list[float], nsamples: list[int], in_ch: int,
+                 mlps: list[list[int]], bn: bool = True) -> None:  # fmt: skip
+        super().__init__()
+        self.npoint, self.radii, self.nsamples = npoint, radii, nsamples
+        self.mlps = nn.ModuleList([_mlp2d([in_ch + 3, *m], bn) for m in mlps])
+        self.out_channels = sum(m[-1] for m in mlps)
+
+    def forward(self, xyz: torch.Tensor, feats: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, N, 3), (B, C, N) or None -> centres (B, S, 3), features (B, C_out, S)."""
+        if self.npoint is None:  # group everything around the origin
+            grouped = xyz.transpose(1, 2)[:, :, None, :]
+            if feats is not None:
+                grouped = torch.cat([grouped, feats[:, :, None, :]], dim=1)
+            out = self.mlps[0](grouped).max(dim=3).values
+            return xyz.new_zeros(xyz.shape[0], 1, 3), out
+        idx = ops.farthest_point_sample(xyz, self.npoint).to(xyz.device)
+        centres = ops.gather_points(xyz.transpose(1, 2).contiguous(), idx).transpose(1, 2).contiguous()
+        outs = []
+        xyz_t = xyz.transpose(1, 2).contiguous()
+        for radius, ns, mlp in zip(self.radii, self.nsamples, self.mlps):
+            nidx = ops.ball_query(xyz, centres, radius, ns).to(xyz.device)
+            g = ops.group_points(xyz_t, nidx) - centres.transpose(1, 2)[:, :, :, None]
+            if feats is not None:
+                g = torch.cat([g, ops.group_points(feats, nidx)], dim=1)
+            outs.append(mlp(g).max(dim=3).values)
+        return centres, torch.cat(outs, dim=1)
+
+
+class FeaturePropagation(nn.Module):
+    """Three-NN inverse-distance interpolation of the sparse level onto the dense one, skip concat, MLP."""
+
+    def __init__(self, channels: list[int]) -> None:
+        super().__init__()
+        self.mlp = _mlp1d(channels)
+
+    def forward(self, dense_xyz: torch.Tensor, sparse_xyz: torch.Tensor, dense_feats: torch.Tensor | None,
+                sparse_feats: torch.Tensor) -> torch.Tensor:  # fmt: skip
+        dist, idx = ops.three_nn(dense_xyz, sparse_xyz)
+        x = ops.interpolate(sparse_feats, dist.to(sparse_feats.device), idx.to(sparse_feats.device))
+        if dense_feats is not None:
+            x = torch.cat([x, dense_feats], dim=1)
+        return self.mlp(x)
+
+
+# Published MLPs of the four SA levels (two scales each) and the four FP levels.
+_SA_MLPS = [[[16, 16, 32], [32, 32, 64]], [[64, 64, 128], [64, 96, 128]],
+            [[128, 196, 256], [128, 196, 256]], [[256, 256, 512], [256, 384, 512]]]  # fmt: skip
+_FP_MLPS = [[128, 128], [256, 256], [512, 512], [512, 512]]
+
+
+class PointNet2MSG(nn.Module):
+    """The RPN backbone: 4 SA levels then 4 FP levels back to every input point (128 channels at width 1)."""
+
+    def __init__(self, cfg: DetectorNetConfig) -> None:
+        super().__init__()
+        w = cfg.width
+        self.sa = nn.ModuleList()
+        ch = cfg.in_channels
+        skip = [ch]
+        for level in range(4):
+            mlps = [[_w(c, w) for c in m] for m in _SA_MLPS[level]]
+            sa = SetAbstractionMSG(cfg.sa_npoints[level], list(cfg.sa_radii[level]), list(cfg.sa_nsamples), ch, mlps)
+            self.sa.append(sa)
+            ch = sa.out_channels
+            skip.append(ch)
+        self.fp = nn.ModuleList()
+        for level in (3, 2, 1, 0):  # deepest first
+            out = [_w(c, w) for c in _FP_MLPS[level]]
+            self.fp.append(FeaturePropagation([ch + skip[level], *out]))
+            ch = out[-1]
+        self.fp = nn.ModuleList(list(self.fp)[::-1])  # fp[i] maps level i+1 onto level i
+        self.out_channels = ch
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3 + C_in) -> (B, C_out, N) point-wise features."""
+        xyz = points[..., :3].contiguous()
+        feats = points[..., 3:].transpose(1, 2).contiguous() if points.shape[-1] > 3 else None
+        xyzs, fs = [xyz], [feats]
+        for sa in self.sa:
+            x, f = sa(xyzs[-1], fs[-1])
+            xyzs.append(x)
+            fs.append(f)
+        up = fs[4]
+        assert up is not None
+        for level in (3, 2, 1, 0):
+            up = self.fp[level](xyzs[level], xyzs[level + 1], fs[level], up)
+        return up
+
+
+class RPN(nn.Module):
+    """Backbone + point-wise heads: per-class foreground logits (B, N, K) and box regression (B, N, 76)."""
+
+    def __init__(self, cfg: DetectorNetConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.layout = BinLayout(cfg.loc_scope, cfg.loc_bin_size, cfg.num_head_bin)
+        self.backbone = PointNet2MSG(cfg)
+        c = self.backbone.out_channels
+        self.cls_head = nn.Sequential(_mlp1d([c, c]), nn.Dropout(0.5), nn.Conv1d(c, len(cfg.classes), 1))
+        self.reg_head = nn.Sequential(_mlp1d([c, c]), nn.Dropout(0.5), nn.Conv1d(c, self.layout.size, 1))
+        last_cls = self.cls_head[-1]
+        last_reg = self.reg_head[-1]
+        assert isinstance(last_cls, nn.Conv1d) and isinstance(last_reg, nn.Conv1d)
+        assert last_cls.bias is not None and last_reg.bias is not None
+        nn.init.constant_(last_cls.bias, -math.log((1 - 0.01) / 0.01))
+        nn.init.normal_(last_reg.weight, mean=0.0, std=0.001)
+        nn.init.zeros_(last_reg.bias)
+
+    def forward(self, points: torch.Tensor) -> dict[str, torch.Tensor]:
+        feats = self.backbone(points)
+        return {
+            "features": feats,  # (B, C, N)
+            "cls": self.cls_head(feats).transpose(1, 2),  # (B, N, K)
+            "reg": self.reg_head(feats).transpose(1, 2),  # (B, N, 76)
+        }
+
+
+class RCNNNet(nn.Module):
+    """Refinement of pooled, canonical RoI points: (R, P, 3 + extra) canonical xyz and point extras
+    (confidence, seg mask, depth) plus (R, C_rpn, P) RPN features -> cls (R, K), reg (R, 46)."""
+
+    def __init__(self, cfg: DetectorNetConfig, rpn_channels: int) -> None:
+        super().__init__()
+        w = cfg.width
+        self.cfg = cfg
+        self.layout = BinLayout(cfg.rcnn_loc_scope, cfg.rcnn_loc_bin_size, cfg.rcnn_num_head_bin, fine_heading=True)
+        self.extra_channels = cfg.in_channels + 2  # [confidence], seg mask, depth
+        c128 = _w(128, w)
+        self.xyz_up = _mlp1d([3 + self.extra_channels, c128, c128], bn=False)
+        self.merge = _mlp1d([c128 + rpn_channels, c128], bn=False)
+        n1, n2 = cfg.rcnn_npoints
+        r1, r2 = cfg.rcnn_radii
+        ns = cfg.rcnn_nsample
+        self.sa1 = SetAbstractionMSG(n1, [r1], [ns], c128, [[c128, c128, c128]], bn=False)
+        self.sa2 = SetAbstractionMSG(n2, [r2], [ns], c128, [[c128, c128, _w(256, w)]], bn=False)
+        self.sa3 = SetAbstractionMSG(None, [], [], _w(256, w), [[_w(256, w), _w(256, w), _w(512, w)]], bn=False)
+        c = _w(512, w)
+        f = _w(256, w)
+        self.cls_head = nn.Sequential(nn.Linear(c, f), nn.ReLU(True), nn.Linear(f, f), nn.ReLU(True),
+                                      nn.Linear(f, len(cfg.classes)))  # fmt: skip
+        self.reg_head = nn.Sequential(nn.Linear(c, f), nn.ReLU(True), nn.Linear(f, f), nn.ReLU(True),
+                                      nn.Linear(f, self.layout.size))  # fmt: skip
+        for m in self.modules():
+            if isinstance(m, (nn.Conv1d, nn.Conv2d, nn.Linear)):
+                nn.init.xavier_normal_(m.weight)
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
+        last = self.reg_head[-1]
+        assert isinstance(last, nn.Linear)
+        nn.init.normal_(last.weight, mean=0.0, std=0.001)
+
+    def forward(self, pts: torch.Tensor, rpn_feats: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``pts`` (R, P, 3 + extra) canonical xyz + extras; ``rpn_feats`` (R, C, P)."""
+        xyz = pts[..., :3].contiguous()
+        up = self.xyz_up(pts.transpose(1, 2).contiguous())
+        f = self.merge(torch.cat([up, rpn_feats], dim=1))
+        x, f = self.sa1(xyz, f)
+        x, f = self.sa2(x, f)
+        x = torch.cat([x.transpose(1, 2), f], dim=1)  # global level: xyz + features, no centring
+        g = self.sa3.mlps[0](x[:, :, None, :]).max(dim=3).values.squeeze(2)
+        return {"cls": self.cls_head(g), "reg": self.reg_head(g)}

@@ -1,0 +1,180 @@
+"""Detector parts on hand-computable cases: box coder, focal loss, RPN labels, NMS, canonical frame, RoI pooling,
+input sampling, augmentation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.detector.coder import BinLayout, decode, encode, one_hot_vector
+from pipeline.detector.config import AugmentConfig, DetectorNetConfig
+from pipeline.detector.data import global_augment, sample_points
+from pipeline.detector.losses import bin_regression_loss, sigmoid_focal_loss
+from pipeline.detector.proposals import nms_aligned, nms_aligned_reference, nms_rotated
+from pipeline.detector.roi import from_canonical_boxes, roi_pool, to_canonical_boxes, to_canonical_points
+from pipeline.detector.targets import rpn_point_labels
+from pipeline.geometry.boxes import corners_3d
+
+RPN_LAYOUT = BinLayout(3.0, 0.5, 12)
+RCNN_LAYOUT = BinLayout(1.5, 0.5, 9, fine_heading=True)
+CAR = torch.tensor([[1.5256, 1.6286, 3.8831]])
+
+
+def test_layout_sizes_match_published() -> None:
+    assert RPN_LAYOUT.size == 76
+    assert RCNN_LAYOUT.size == 46
+
+
+def test_encode_hand_values() -> None:
+    # centre 1.2 m right of the point: shifted 4.2 -> bin 8 (4.0..4.5), residual (4.2 - 4.25) / 0.5 = -0.1
+    box = torch.tensor([[1.5, 1.6, 3.9, 1.2, 2.0, -0.3, math.pi / 6]], dtype=torch.float64)
+    t = encode(box, torch.zeros(1, 3, dtype=torch.float64), CAR.double(), RPN_LAYOUT)
+    assert int(t["x_bin"]) == 8 and float(t["x_res"]) == pytest.approx(-0.1)
+    assert int(t["z_bin"]) == 5 and float(t["z_res"]) == pytest.approx((2.7 - 2.75) / 0.5)
+    assert float(t["y"]) == pytest.approx(2.0 - 0.75)  # gravity centre y - point y
+    # ry = 30 deg: shifted by half a bin (15 deg) -> 45 deg -> bin 1 (30..60), residual 0 from its centre (45)
+    assert int(t["ry_bin"]) == 1 and float(t["ry_res"]) == pytest.approx(0.0, abs=1e-9)
+    assert t["size"][0, 0].item() == pytest.approx((1.5 - 1.5256) / 1.5256, rel=1e-5)
+
+
+@pytest.mark.parametrize("layout", [RPN_LAYOUT, RCNN_LAYOUT])
+def test_encode_decode_round_trip(layout: BinLayout) -> None:
+    rng = np.random.default_rng(0)
+    n = 200
+    scope = layout.loc_scope * 0.95
+    ref = torch.from_numpy(rng.uniform(-5, 5, (n, 3)))
+    boxes = torch.from_numpy(np.column_stack([
+        rng.uniform(1.3, 1.8, n), rng.uniform(1.4, 1.9, n), rng.uniform(3.2, 4.6, n),
+        ref[:, 0].numpy() + rng.uniform(-scope, scope, n), rng.uniform(-1, 2, n),
+        ref[:, 2].numpy() + rng.uniform(-scope, scope, n), rng.uniform(-np.pi, np.pi, n)]))  # fmt: skip
+    if layout.fine_heading:  # RCNN headings are canonical: within 45 deg of the RoI's, either direction
+        boxes[:, 6] = torch.from_numpy(rng.uniform(-0.78, 0.78, n) + np.pi * rng.integers(0, 2, n))
+    means = CAR.double().expand(n, 3)
+    t = encode(boxes, ref, means, layout)
+    dec = decode(one_hot_vector(t, layout), ref, means, layout)
+    assert torch.allclose(dec[:, :6], boxes[:, :6], atol=1e-6)
+    d = torch.remainder(dec[:, 6] - boxes[:, 6] + math.pi, 2 * math.pi) - math.pi
+    if layout.fine_heading:  # headings are folded: equal up to a half turn
+        d = torch.remainder(d + math.pi / 2, math.pi) - math.pi / 2
+    assert torch.allclose(d, torch.zeros_like(d), atol=1e-6)
+
+
+def test_bin_loss_zero_for_perfect_residuals() -> None:
+    box = torch.tensor([[1.5, 1.6, 3.9, 0.6, 1.0, 0.4, 0.2]])
+    t = encode(box, torch.zeros(1, 3), CAR, RPN_LAYOUT)
+    loss = bin_regression_loss(one_hot_vector(t, RPN_LAYOUT) * torch.tensor(1.0), t, RPN_LAYOUT)
+    # the bins' cross-entropy with a logit margin of 10 over 11 others: 11 e^-10 each, three bins
+    assert float(loss["total"]) == pytest.approx(3 * math.log(1 + 11 * math.exp(-10)) + 0.0, abs=1e-5)
+
+
+def test_focal_loss_values() -> None:
+    logits = torch.tensor([0.0, 0.0, 2.0])
+    target = torch.tensor([1.0, 0.0, 1.0])
+    out = sigmoid_focal_loss(logits, target, torch.ones(3))
+    # p = 0.5: 0.25 * 0.25 * ln 2 for the positive, 0.75 * 0.25 * ln 2 for the negative
+    assert out[0].item() == pytest.approx(0.25 * 0.25 * math.log(2))
+    assert out[1].item() == pytest.approx(0.75 * 0.25 * math.log(2))
+    p = 1 / (1 + math.exp(-2))
+    assert out[2].item() == pytest.approx(0.25 * (1 - p) ** 2 * -math.log(p))
+    assert sigmoid_focal_loss(logits, target, torch.tensor([1.0, 0.0, 1.0]))[1].item() == 0.0
+
+
+def test_rpn_labels_ignore_band() -> None:
+    box = np.array([[2.0, 2.0, 4.0, 0.0, 0.0, 10.0, 0.0]])  # x in [-2, 2], z in [9, 11], y in [-2, 0]
+    pts = np.array([[0, -1, 10], [2.1, -1, 10], [2.3, -1, 10], [0, 0.1, 10], [0, -1, 20]], np.float32)
+    cls, w, idx = rpn_point_labels(pts, box, np.array([0]), 1, extra=0.2)
+    assert cls[:, 0].tolist() == [1, 0, 0, 0, 0]
+    assert w.tolist() == [1, 0, 1, 0, 1]  # 2.1 m and 0.1 m below the bottom lie in the 0.2 m band
+    assert idx.tolist() == [0, -1, -1, -1, -1]
+
+
+def test_nms_cases() -> None:
+    boxes = np.array([
+        [1.5, 2.0, 4.0, 0.0, 0, 10.0, 0.0],   # A
+        [1.5, 2.0, 4.0, 0.2, 0, 10.0, 0.0],   # B: IoU with A = 3.8 / 4.2 = 0.905
+        [1.5, 2.0, 4.0, 2.0, 0, 10.0, 0.0],   # C: IoU with A = 2 / 6 = 0.333
+        [1.5, 2.0, 4.0, 30.0, 0, 10.0, 0.0],  # D: disjoint
+    ])  # fmt: skip
+    scores = np.array([0.9, 0.8, 0.7, 0.1])
+    assert nms_aligned(boxes, scores, 0.85).tolist() == [0, 2, 3]
+    assert nms_aligned(boxes, scores, 0.3).tolist() == [0, 3]
+    assert nms_aligned(boxes, scores, 0.85, max_keep=2).tolist() == [0, 2]
+    rects = np.column_stack([boxes[:, 3] - 2, boxes[:, 5] - 1, boxes[:, 3] + 2, boxes[:, 5] + 1])
+    assert nms_aligned_reference(rects, scores, 0.3).tolist() == [0, 3]
+    # rotated: B turned by 90 deg overlaps A by 2 x 2 = 4 of 8 + 8 - 4 -> IoU 1/3
+    rot = boxes.copy()
+    rot[1, 3], rot[1, 6] = 0.0, np.pi / 2
+    assert nms_rotated(rot[:2], scores[:2], 0.3).tolist() == [0]
+    assert nms_rotated(rot[:2], scores[:2], 0.34).tolist() == [0, 1]
+    # identical boxes suppress each other at any threshold below 1
+    assert nms_rotated(np.repeat(boxes[:1], 3, 0), np.array([0.1, 0.5, 0.3]), 0.1).tolist() == [1]
+
+
+def test_canonical_transform() -> None:
+    roi = torch.tensor([[1.5, 1.6, 3.9, 5.0, 1.0, 20.0, np.pi / 2]])
+    # heading ry = pi/2 points along -z: a point 2 m in front of the RoI (at z = 18) has a = 2
+    p = torch.tensor([[[5.0, 0.5, 18.0], [6.0, 1.0, 20.0]]])
+    c = to_canonical_points(p, roi)
+    assert torch.allclose(c, torch.tensor([[[2.0, -0.5, 0.0], [0.0, 0.0, 1.0]]]), atol=1e-6)
+    gt = torch.tensor([[1.4, 1.5, 4.0, 5.5, 1.1, 19.0, np.pi / 2 + 0.1]])
+    can = to_canonical_boxes(gt, roi)
+    assert torch.allclose(can[0, 3:], torch.tensor([1.0, 0.1, 0.5, 0.1]), atol=1e-5)
+    assert torch.allclose(from_canonical_boxes(can, roi), gt, atol=1e-5)
+
+
+def test_roi_pool_first_points_cycled_and_empty() -> None:
+    roi = torch.tensor([[1.0, 1.0, 1.0, 0.0, 0.0, 10.0, 0.0], [1.0, 1.0, 1.0, 0.0, 0.0, 50.0, 0.0]])
+    pts = torch.tensor([[0.0, -0.5, 10.0], [9.0, 0, 0], [0.4, -0.5, 10.2], [1.4, -0.5, 10.0], [1.6, 0, 10]])
+    feats = torch.arange(5.0)[:, None]
+    xyz, f, empty = roi_pool(pts, feats, roi, num_samples=5, extra_width=1.0)
+    # enlarged box: x, z in +-1.5 around the centre, y in [-3, 1]: points 0, 2, 3 in index order, cycled
+    assert f[0, :, 0].tolist() == [0, 2, 3, 0, 2]
+    assert empty.tolist() == [False, True]
+    assert torch.all(xyz[1] == 0)
+    assert np.allclose(xyz[0, 1].numpy(), pts[2].numpy())
+    # a pooled point is inside the enlarged box's corners' hull
+    big = roi[0].numpy().astype(np.float64).copy()
+    big[:3] += 2
+    big[4] += 1
+    c = corners_3d(big[None])[0]
+    assert np.all(xyz[0].numpy() >= c.min(0) - 1e-6) and np.all(xyz[0].numpy() <= c.max(0) + 1e-6)
+
+
+def test_sample_points_keeps_far_points() -> None:
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([np.zeros(100), np.zeros(100), np.r_[np.full(10, 50.0), np.full(90, 10.0)]])
+    idx = sample_points(pts, 30, rng)
+    assert len(idx) == 30 and len(set(idx.tolist())) == 30
+    assert set(range(10)) <= set(idx.tolist())
+    few = sample_points(pts[:20], 30, rng)
+    assert set(few.tolist()) == set(range(20)) and len(few) == 30
+    far = np.column_stack([np.zeros(50), np.zeros(50), np.full(50, 60.0)])
+    assert len(set(sample_points(far, 30, rng).tolist())) == 30  # fallback: plain random choice
+    a = sample_points(pts, 30, np.random.default_rng(5))
+    assert np.array_equal(a, sample_points(pts, 30, np.random.default_rng(5)))  # seeded: deterministic
+
+
+def test_global_augment_keeps_points_in_boxes() -> None:
+    from pipeline.geometry.boxes import points_in_boxes
+
+    box = np.array([[1.5, 1.6, 3.9, 3.0, 1.6, 20.0, 0.4]])
+    rng = np.random.default_rng(1)
+    local = np.column_stack([rng.uniform(-1.8, 1.8, 50), rng.uniform(-1.4, -0.1, 50), rng.uniform(-0.7, 0.7, 50)])
+    c, s = np.cos(0.4), np.sin(0.4)
+    pts = np.column_stack([3 + local[:, 0] * c + local[:, 2] * s, 1.6 + local[:, 1],
+                           20 - local[:, 0] * s + local[:, 2] * c, np.ones(50)]).astype(np.float32)  # fmt: skip
+    assert points_in_boxes(pts[:, :3], box).all()
+    for seed in range(6):
+        out = global_augment({"points": pts, "boxes": box, "box_class": np.array([0])}, AugmentConfig(),
+                             np.random.default_rng(seed))  # fmt: skip
+        assert points_in_boxes(out["points"][:, :3], out["boxes"]).all()
+
+
+def test_config_rejects_bad_values() -> None:
+    with pytest.raises(ValueError, match="classes"):
+        DetectorNetConfig(classes=("Truck",))
+    with pytest.raises(ValueError, match="sa_npoints"):
+        DetectorNetConfig(num_points=1000)
