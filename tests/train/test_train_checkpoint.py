@@ -128,3 +128,12 @@ def test_unknown_format_version_is_rejected(tmp_path: Path) -> None:
     )
     with pytest.raises(CheckpointError, match="format version 99"):
         read_model_meta(tmp_path / "v.pt")
+
+
+def test_checkpoint_error_survives_a_process_pool() -> None:
+    """Raised in a worker, the error is pickled back: it must rebuild with its file and problem."""
+    import pickle
+
+    err = pickle.loads(pickle.dumps(CheckpointError("data/models/x.pt", "truncated file")))
+    assert isinstance(err, CheckpointError) and (err.path, err.problem) == ("data/models/x.pt", "truncated file")
+    assert str(err) == "data/models/x.pt: truncated file"
