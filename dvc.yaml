@@ -191,6 +191,8 @@ stages:
         - profile.stereo
         - class_groups.${item}
         - stereo_eval.far_depth
+        - stereo_eval.d1_abs_px
+        - stereo_eval.d1_rel
       outs:
         - ${paths.stereo_models}/${item}.pt
       metrics:
@@ -257,6 +259,7 @@ stages:
       - masks
       - profile.stereo_groups
       - profile.shard_mb
+      - profile.stereo.device
       - class_groups
       - stereo_eval
     outs:

@@ -67,6 +67,10 @@ profile:
     - 384
     swap_flip: true
     grad_clip: null
+    warmup_steps: 0
+    lr_schedule: step
+    level_diagnostic_frames: 4
+    levels: null
     ema_decay: null
     checkpoint_every: 50
     log_every: 5
@@ -100,6 +104,7 @@ stereo:
     pc_beta: 1.0
     decomposition: predicted
   init_checkpoint: null
+  sync_split_decoders: false
 masks:
   name: labels
   store: data/derived/masks_gt.zarr
@@ -146,3 +151,18 @@ stereo_eval:
   gt: sparse
   far_depth: 20.0
   confidence_bin: 0.05
+  d1_abs_px: 3.0
+  d1_rel: 0.05
+  distance_bands:
+  - 20.0
+  - 40.0
+  sgbm:
+    num_disparities: 64
+    block_size: 9
+    p1_scale: 8
+    p2_scale: 24
+    uniqueness_ratio: 2
+    disp12_max_diff: 1
+    speckle_window_size: 100
+    speckle_range: 2
+    mode: sgbm

@@ -61,3 +61,19 @@ stereo_eval:
   gt: sparse
   far_depth: 20.0         # metres; the paper's "foreground > 20 m" subset
   confidence_bin: 0.05    # width of the confidence bins of the paper's Fig. 5
+  d1_abs_px: 3.0          # KITTI 2015 D1: an outlier's error exceeds both 3 px and 5 % of the GT disparity
+  d1_rel: 0.05
+  distance_bands: [20.0, 40.0]   # metres: the confidence analysis per band 0-20, 20-40, 40+ m
+  # OpenCV StereoSGBM, the classical baseline in stereo.json; chosen on the train split with
+  # benchmarks/tune_sgbm.py (never on val; 30 train frames, best D1 0.253 / EPE 2.56 px over 48
+  # settings). P1/P2 = p1/p2_scale * 3 * block_size^2.
+  sgbm:
+    num_disparities: 64
+    block_size: 9
+    p1_scale: 8
+    p2_scale: 24
+    uniqueness_ratio: 2
+    disp12_max_diff: 1
+    speckle_window_size: 100
+    speckle_range: 2
+    mode: sgbm

@@ -74,6 +74,10 @@ class StereoTrainConfig:
     val_frames: int
     nproc: int
     device: str
+    warmup_steps: int = 0  # linear LR warm-up (steps); with lr_schedule "cosine" a per-step schedule
+    lr_schedule: str = "step"  # "step": x gamma at epoch milestones | "cosine": to 0 over the run
+    level_diagnostic_frames: int = 4  # val frames of the per-level EPE diagnostic (0: off)
+    levels: int | None = None  # pyramid levels used, coarse to fine (None: every level of stereo.model.corr_range)
 
 
 @dataclass(frozen=True)
@@ -108,6 +112,22 @@ class StereoConfig:
     model: StereoModelConfig
     loss: StereoLossConfig
     init_checkpoint: str | None
+    sync_split_decoders: bool = False  # start both split decoder chains from the same weights (paper)
+
+
+@dataclass(frozen=True)
+class SgbmParams:
+    """OpenCV StereoSGBM settings of the classical baseline (``stereo_eval.sgbm``), chosen on train."""
+
+    num_disparities: int = 64
+    block_size: int = 5
+    p1_scale: int = 8  # P1 = p1_scale * channels * block_size ** 2
+    p2_scale: int = 32
+    uniqueness_ratio: int = 10
+    disp12_max_diff: int = 1
+    speckle_window_size: int = 100
+    speckle_range: int = 2
+    mode: str = "sgbm"  # sgbm | hh | sgbm_3way
 
 
 @dataclass(frozen=True)
@@ -115,6 +135,10 @@ class StereoEvalConfig:
     gt: str
     far_depth: float
     confidence_bin: float
+    d1_abs_px: float = 3.0  # KITTI 2015 D1: outlier when the error exceeds both thresholds
+    d1_rel: float = 0.05
+    distance_bands: list[float] = field(default_factory=lambda: [20.0, 40.0])  # m, confidence per band
+    sgbm: SgbmParams = field(default_factory=SgbmParams)
 
 
 @dataclass(frozen=True)
@@ -126,6 +150,27 @@ class MasksConfig:
 @dataclass(frozen=True)
 class MaskGtConfig:
     lift: float
+
+
+def read_seed(params: dict[str, Any]) -> int:
+    """The global ``seed`` (a non-negative integer)."""
+    seed = params.get("seed")
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise ParamsError(f"params key 'seed' must be a non-negative integer, got {seed!r}")
+    return seed
+
+
+def read_class_group(params: dict[str, Any], group: str) -> list[str]:
+    """The class names of ``class_groups.<group>`` (a non-empty list of strings)."""
+    groups = params.get("class_groups")
+    if not isinstance(groups, dict):
+        raise ParamsError("params.yaml has no section 'class_groups'")
+    if group not in groups:
+        raise ParamsError(f"class group {group!r} is not in params class_groups {sorted(groups)}")
+    classes = groups[group]
+    if not isinstance(classes, list) or not classes or not all(isinstance(c, str) for c in classes):
+        raise ParamsError(f"params key 'class_groups.{group}' must be a non-empty list of class names")
+    return list(classes)
 
 
 def params_path(explicit: str | Path | None = None) -> Path:

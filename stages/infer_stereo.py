@@ -1,24 +1,35 @@
 """Stage infer_stereo: disparity and confidence for every train and val frame, per class group, and
 the stereo measurements on the val split.
 
-    python -m stages.infer_stereo      # reads params.yaml: profile.stereo_groups/shard_mb, masks, stereo_eval
+    python -m stages.infer_stereo      # reads params.yaml: profile.stereo_groups/shard_mb/stereo.device,
+                                       # masks, class_groups, stereo_eval
 
 Writes ``paths.disparity_dir``/<group>.zarr, ``paths.metrics_dir``/stereo.json (top level: the first
-group of ``profile.stereo_groups``; every group under ``groups``) and the confidence analysis
+group of ``profile.stereo_groups``; every group under ``groups``; the evaluation's settings under
+``settings``; the baselines under ``baselines``) and the confidence analysis
 ``paths.plots_dir``/stereo/confidence_<group>.csv (disparity error per confidence bin).
+
+Wall-clock timings (network and SGBM seconds per frame) go to ``paths.disparity_dir``/timing.json,
+not to stereo.json: they change from run to run, and stereo.json is committed, so a run with nothing
+changed leaves git clean. The output directory is built beside the old one and swapped in at the end,
+so a failed or killed run leaves the previous output intact.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
+import math
 import shutil
 from pathlib import Path
 from typing import Any
 
+from pipeline.eval.stereo import band_names
+from pipeline.eval.stereo_baselines import SgbmSettings
 from pipeline.jsonio import to_jsonable, write_json
 from pipeline.stereo.persist import load_stereo_model
-from pipeline.stereo.run import evaluate_trivial_baselines, infer_store
+from pipeline.stereo.run import evaluate_baselines, infer_store
 from pipeline.store import FRAMES, StoreReader
 from stages.config import (
     MasksConfig,
@@ -26,9 +37,63 @@ from stages.config import (
     ProfileConfig,
     StereoEvalConfig,
     load_section,
+    read_class_group,
     read_params,
     stage_parser,
 )
+
+#: Significant digits of the floats in stereo.json: the last bits of a float sum depend on the thread
+#: count, and a committed metrics file must not change when nothing that matters did.
+METRIC_DIGITS = 6
+GT_KINDS = {"sparse": "projected sparse LiDAR depth (depth_gt.sparse)",
+            "dense": "completed depth (depth_gt.dense, IP-Basic)"}  # fmt: skip
+
+
+def rounded(obj: Any, digits: int = METRIC_DIGITS) -> Any:
+    """``obj`` with every float rounded to ``digits`` significant digits (NaN/inf kept)."""
+    if isinstance(obj, float):
+        return obj if not math.isfinite(obj) or obj == 0 else float(f"{obj:.{digits}g}")
+    if isinstance(obj, dict):
+        return {k: rounded(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [rounded(v, digits) for v in obj]
+    return obj
+
+
+def eval_settings(ev: StereoEvalConfig, masks: MasksConfig, paths: PathsConfig, n_val: int) -> dict[str, Any]:
+    """What the numbers of stereo.json measured (stored next to them)."""
+    oracle = masks.name == "labels" or Path(masks.store) == Path(paths.masks_gt)
+    return {
+        "split": "val", "frames": n_val,
+        "gt": ev.gt, "gt_description": GT_KINDS.get(ev.gt, ev.gt),
+        "far_depth_m": ev.far_depth,
+        "subsets": {"all": "every pixel with GT", "fg": "GT-mask pixels of the class group (mask_gt)",
+                    "fg_far": f"fg pixels with GT depth > {ev.far_depth:g} m"},
+        "d1": {"abs_px": ev.d1_abs_px, "rel": ev.d1_rel,
+               "rule": "outlier when |error| > abs_px and > rel * GT disparity (KITTI 2015)"},
+        "confidence_bin": ev.confidence_bin, "distance_bands": band_names(ev.distance_bands),
+        "test_masks": {"name": masks.name, "store": masks.store, "oracle": oracle,
+                       "note": ("ORACLE: test-time masks from GT boxes and GT depth (an upper bound)" if oracle
+                                else "test-time masks predicted without GT")},
+    }  # fmt: skip
+
+
+def write_confidence_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(to_jsonable(rounded(rows)))
+
+
+def swap_in(tmp: Path, out: Path) -> None:
+    """Replace directory ``out`` by ``tmp`` (the old one is removed only once the new one is in place)."""
+    old = out.with_name(f".{out.name}.old")
+    shutil.rmtree(old, ignore_errors=True)
+    if out.exists():
+        out.rename(old)
+    tmp.rename(out)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -40,37 +105,54 @@ def main(argv: list[str] | None = None) -> None:
     ev = load_section(params, "stereo_eval", StereoEvalConfig)
     if not Path(masks.store).exists():
         raise FileNotFoundError(f"masks={masks.name}: test-time mask store {masks.store} does not exist")
-    splits = [s for s in ("train", "val") if s in StoreReader(paths.frames, FRAMES).splits]
+    frames = StoreReader(paths.frames, FRAMES)
+    splits: list[str] = [s for s in ("train", "val") if s in frames.splits]
+    n_val = len(frames.split("val")) if "val" in splits else 0
+    if n_val == 0:
+        raise ValueError(f"{paths.frames}: the val split is missing or has no frames; infer_stereo scores the "
+                         f"stereo networks on val (data.splits must include val with at least one frame)")  # fmt: skip
+    groups = {g: read_class_group(params, g) for g in profile.stereo_groups}
     out_dir = Path(paths.disparity_dir)
-    shutil.rmtree(out_dir, ignore_errors=True)
-    out_dir.mkdir(parents=True)
+    tmp_dir = out_dir.with_name(f".{out_dir.name}.tmp")
+    shutil.rmtree(tmp_dir, ignore_errors=True)
+    tmp_dir.mkdir(parents=True)
     results: dict[str, Any] = {}
-    for group in profile.stereo_groups:
-        classes = list(params["class_groups"][group])
+    timing: dict[str, Any] = {"device": profile.stereo.device, "groups": {}}
+    sgbm = SgbmSettings(**dataclasses.asdict(ev.sgbm))
+    for group, classes in groups.items():
         model, _ = load_stereo_model(Path(paths.stereo_models) / f"{group}.pt", profile.stereo.device)
-        evaluator = infer_store(model, classes, paths.frames, masks.store, out_dir / f"{group}.zarr", splits,
+        evaluator = infer_store(model, classes, paths.frames, masks.store, tmp_dir / f"{group}.zarr", splits,
                                 producer="infer_stereo", eval_split="val", depth_gt=paths.depth_gt,
                                 gt_masks=paths.masks_gt, gt_kind=ev.gt, far_depth=ev.far_depth,
                                 bin_width=ev.confidence_bin, device=profile.stereo.device,
-                                shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
-        assert evaluator is not None
-        results[group] = {"classes": classes, **evaluator.result()}
-        plot = Path(paths.plots_dir) / "stereo" / f"confidence_{group}.csv"
-        plot.parent.mkdir(parents=True, exist_ok=True)
+                                shard_bytes=profile.shard_mb * 2**20, d1_abs_px=ev.d1_abs_px, d1_rel=ev.d1_rel,
+                                bands=ev.distance_bands)  # fmt: skip
+        if evaluator is None:  # cannot happen with val in splits; a clear error rather than a bare assert
+            raise RuntimeError(f"infer_stereo: no evaluation of group {group!r} on val")
+        result = evaluator.result()
+        timing["groups"][group] = {"network_seconds_per_frame": result.pop("seconds_per_frame")}
+        results[group] = {"classes": classes, **result}
         rows = evaluator.confidence_bins()
-        with plot.open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(to_jsonable(rows))
+        write_confidence_csv(Path(paths.plots_dir) / "stereo" / f"confidence_{group}.csv", rows)
         results[group]["confidence"]["bins"] = rows
-        # what a network must beat: the median disparity, and the median disparity of each image row
-        results[group]["trivial_baselines"] = evaluate_trivial_baselines(
-            paths.frames, paths.depth_gt, paths.masks_gt, classes, gt_kind=ev.gt, far_depth=ev.far_depth
-        )
+        # what a network must beat: SGBM, the median disparity, and the median disparity of each image row
+        baselines, seconds = evaluate_baselines(paths.frames, paths.depth_gt, paths.masks_gt, classes, gt_kind=ev.gt,
+                                                far_depth=ev.far_depth, d1_abs_px=ev.d1_abs_px, d1_rel=ev.d1_rel,
+                                                sgbm=sgbm)  # fmt: skip
+        results[group]["baselines"] = baselines
+        timing["groups"][group].update({f"{k}_seconds_per_frame": v for k, v in seconds.items()})
     first = profile.stereo_groups[0]
-    write_json(Path(paths.metrics_dir) / "stereo.json", {**results[first], "group": first, "groups": results})
-    print(json.dumps(to_jsonable({g: {k: r[k] for k in ("epe", "d1", "absrel", "silog", "seconds_per_frame")}
-                                  for g, r in results.items()}), indent=2))  # fmt: skip
+    settings = eval_settings(ev, masks, paths, n_val)
+    write_json(tmp_dir / "timing.json", timing)
+    swap_in(tmp_dir, out_dir)
+    write_json(Path(paths.metrics_dir) / "stereo.json",
+               rounded({"settings": settings, **results[first], "group": first, "groups": results}))  # fmt: skip
+    summary = {g: {"epe": r["epe"], "d1": r["d1"], "epe_fg": r["epe_subsets"]["fg"],
+                   "absrel_fg": r["absrel"]["fg"], "spearman_fg": r["confidence"]["spearman"],
+                   "sgbm_epe": r["baselines"]["sgbm"]["epe"], "sgbm_epe_fg": r["baselines"]["sgbm"]["epe_subsets"]["fg"],
+                   **timing["groups"][g]} for g, r in results.items()}  # fmt: skip
+    print(f"infer_stereo (val, {ev.gt} GT, masks={masks.name}{' ORACLE' if settings['test_masks']['oracle'] else ''}):")
+    print(json.dumps(to_jsonable(rounded(summary, 4)), indent=2))
 
 
 if __name__ == "__main__":

@@ -1,8 +1,14 @@
 """Stage train_stereo@<group>: train the (split) HD3 stereo network for one class group.
 
-    python -m stages.train_stereo --group car      # reads params.yaml: stereo, profile.stereo, seed
+    python -m stages.train_stereo --group car      # reads params.yaml: stereo, profile.stereo, seed,
+                                                   # class_groups.car, stereo_eval (far_depth, D1)
 
 Writes ``paths.stereo_models``/<group>.pt and dvclive logs under ``paths.logs_dir``/stereo_<group>.
+The logs' per-epoch validation metrics are named ``val_dense/*``: completed-depth GT on the first
+``profile.stereo.val_frames`` val frames, not the numbers of ``stereo.json`` (sparse LiDAR, all of
+val); ``val_dense/level<l>_epe`` is the EPE of each pyramid level's composed disparity (coarse to
+fine, full resolution) on the first ``level_diagnostic_frames`` of them. Progress: a bar on a
+terminal, and a line per epoch (step, loss, validation EPE, time left) on stderr in any case.
 Checkpoints go to ``paths.checkpoints_dir``/stereo_<group>: a killed run restarted with the same
 params resumes there; a finished run removes them. With ``profile.stereo.nproc`` > 1 the stage
 re-launches itself under torchrun (DistributedDataParallel).
@@ -10,12 +16,17 @@ re-launches itself under torchrun (DistributedDataParallel).
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
+import sys
+import time
 from functools import partial
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
+from tqdm import tqdm
 
 from pipeline.eval.stereo import StereoEvaluator
 from pipeline.geometry.frames import disparity_to_depth, focal_length, stereo_baseline
@@ -23,29 +34,44 @@ from pipeline.stereo import HD3Stereo, StereoNetConfig, load_hd3_checkpoint, rea
 from pipeline.stereo.inference import predict_disparity
 from pipeline.stereo.persist import save_stereo_model
 from pipeline.stereo.training_data import StereoFrameSet, augment_sample
+from pipeline.store import FRAMES, StoreReader
 from pipeline.train import MetricLogger, TrainSchedule, fit, is_main_process, run_maybe_distributed, seed_everything
+from pipeline.train.loop import StepInfo
 from stages.config import (
     PathsConfig,
     ProfileConfig,
     StereoConfig,
+    StereoEvalConfig,
+    StereoTrainConfig,
     load_section,
+    read_class_group,
     read_params,
+    read_seed,
     stage_parser,
 )
 
+#: Prefix of the per-epoch validation metrics in the training logs. They use the *completed* depth
+#: GT on the first ``profile.stereo.val_frames`` val frames, unlike data/metrics/stereo.json (sparse
+#: LiDAR GT on every val frame), hence their own name.
+VAL_PREFIX = "val_dense/"
 
-def net_config(stereo: StereoConfig, profile: ProfileConfig) -> StereoNetConfig:
-    """The network: structure from the stereo group, size from the profile."""
+
+def net_config(stereo: StereoConfig, train: StereoTrainConfig) -> StereoNetConfig:
+    """The network: structure from the stereo group, size from the profile (``profile.stereo``): its
+    ``levels`` keeps the first (coarsest) levels of ``stereo.model.corr_range``, e.g. 5 of the
+    published 6 for a stride-4 output at half the training cost."""
     return StereoNetConfig(
-        width=profile.stereo.width, split=stereo.model.split, corr_range=tuple(stereo.model.corr_range),
-        tree_levels=tuple(profile.stereo.tree_levels), decoder_channels=profile.stereo.decoder_channels,
+        width=train.width, split=stereo.model.split, corr_range=tuple(stereo.model.corr_range[: train.levels]),
+        tree_levels=tuple(train.tree_levels), decoder_channels=train.decoder_channels,
         confidence=stereo.model.confidence,  # type: ignore[arg-type]
         fuse_embeddings=stereo.model.fuse_embeddings,
     )  # fmt: skip
 
 
-def make_loss(stereo: StereoConfig) -> Any:
+def make_loss(stereo: StereoConfig, levels: int | None = None) -> Any:
+    """The training loss; ``levels`` (``profile.stereo.levels``) keeps the first level weights."""
     loss_cfg = stereo.loss
+    level_weights = list(loss_cfg.level_weights[:levels])
 
     def loss_fn(model: torch.nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         out = model(batch["left"], batch["right"], batch["fg"])
@@ -55,41 +81,106 @@ def make_loss(stereo: StereoConfig) -> Any:
             lam = float((batch["fg"] * valid).sum() / valid.sum().clamp(min=1))
         return stereo_loss(out, batch["disparity"], batch["fg"], lambda_fg=lam, alpha=loss_cfg.alpha,
                            focal_u=batch["focal_u"], baseline=batch["baseline"], P2=batch["P2"],
-                           level_weights=loss_cfg.level_weights, pc_beta=loss_cfg.pc_beta,
+                           level_weights=level_weights, pc_beta=loss_cfg.pc_beta,
                            decomposition=loss_cfg.decomposition)  # type: ignore[arg-type]  # fmt: skip
 
     return loss_fn
 
 
-def make_validation(val: StereoFrameSet, far_depth: float, device: str) -> Any:
+def make_validation(val: StereoFrameSet, far_depth: float, level_frames: int = 0, progress: Any = None,
+                    d1_abs_px: float = 3.0, d1_rel: float = 0.05) -> Any:  # fmt: skip
+    """Per-epoch validation on ``val`` against its completed-depth GT: ``epe``, ``d1``, ``absrel_fg``,
+    ``absrel_fg_far``, and for the first ``level_frames`` frames the EPE of every pyramid level's
+    composed disparity (``level{l}_epe``, full resolution), the diagnostic of which levels learn.
+    ``progress(epoch, metrics)`` is called with the result (the stage's epoch line)."""
+
     def val_fn(model: torch.nn.Module, epoch: int) -> dict[str, float]:
-        ev = StereoEvaluator(far_depth=far_depth)
+        device = next(model.parameters()).device
+        ev = StereoEvaluator(far_depth=far_depth, d1_abs_px=d1_abs_px, d1_rel=d1_rel)
+        level_err: dict[int, list[float]] = {}
         for i in range(len(val)):
             s = val[i]
-            disp, conf, _ = predict_disparity(model, s["left"], s["right"], s["fg"], device)  # type: ignore[arg-type]
+            disp, conf, _, levels = predict_disparity(model, s["left"], s["right"], s["fg"], device,  # type: ignore[arg-type]
+                                                      return_levels=True)  # fmt: skip
             fu, b = focal_length(s["calib"])[0], stereo_baseline(s["calib"])
             gt_depth = disparity_to_depth(s["disparity"], fu, b)  # the completed GT, as disparity was made
             ev.add(disp, conf, gt_depth, s["fg"], fu, b)
+            if i < level_frames:
+                ok = s["disparity"] > 0
+                for lvl, d in enumerate(levels):
+                    level_err.setdefault(lvl, []).extend(np.abs(d[ok] - s["disparity"][ok]).tolist())
         r = ev.result()
-        return {"epe": r["epe"], "d1": r["d1"], "absrel_fg": r["absrel"]["fg"], "absrel_fg_far": r["absrel"]["fg_far"]}
+        out = {"epe": r["epe"], "d1": r["d1"], "epe_fg": r["epe_subsets"]["fg"], "d1_fg": r["d1_subsets"]["fg"],
+               "absrel_fg": r["absrel"]["fg"], "absrel_fg_far": r["absrel"]["fg_far"],
+               "spearman_fg": r["confidence"]["spearman"]}  # fmt: skip
+        out.update({f"level{lvl}_epe": float(np.mean(e)) for lvl, e in level_err.items() if e})
+        if progress is not None:
+            progress(epoch, out)
+        return out
 
     return val_fn
+
+
+class EpochReporter:
+    """Training progress: a tqdm bar over steps on a terminal, and one plain line per epoch (step,
+    mean train loss, validation EPE, elapsed and estimated remaining time) for logs in any case."""
+
+    def __init__(self, total_steps: int, epochs: int, stream: Any = None) -> None:
+        self.total_steps, self.epochs = total_steps, epochs
+        self.stream = stream if stream is not None else sys.stderr
+        self.start = time.perf_counter()
+        self.first_step: int | None = None
+        self.step = 0
+        self.losses: list[float] = []
+        tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.bar = tqdm(total=total_steps, desc="train_stereo", unit="step", disable=not tty, file=self.stream)
+
+    def on_step(self, info: StepInfo) -> None:
+        if self.first_step is None:
+            self.first_step = info.step - 1
+            self.bar.update(self.first_step)
+        self.step = info.step
+        self.losses.append(info.losses["total"])
+        self.bar.update(1)
+        self.bar.set_postfix(loss=f"{info.losses['total']:.3f}", lr=f"{info.lr:.2e}")
+
+    def on_epoch(self, epoch: int, metrics: dict[str, float]) -> None:
+        elapsed = time.perf_counter() - self.start
+        done = self.step - (self.first_step or 0)
+        left = elapsed / done * (self.total_steps - self.step) if done else float("nan")
+        loss = float(np.mean(self.losses)) if self.losses else float("nan")
+        self.losses = []
+        line = (f"epoch {epoch + 1}/{self.epochs}  step {self.step}/{self.total_steps}  loss {loss:.4f}  "
+                f"{VAL_PREFIX}epe {metrics.get('epe', float('nan')):.3f} px  "
+                f"{VAL_PREFIX}epe_fg {metrics.get('epe_fg', float('nan')):.3f} px  "
+                f"elapsed {elapsed:.0f} s  left ~{left:.0f} s")  # fmt: skip
+        levels = [f"{metrics[k]:.2f}" for k in sorted(metrics) if k.startswith("level")]
+        if levels:
+            line += "  level EPE " + "/".join(levels)
+        if self.bar.disable:
+            print(line, file=self.stream, flush=True)
+        else:
+            self.bar.write(line, file=self.stream)
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 def train(group: str, params: dict[str, Any]) -> None:
     paths = load_section(params, "paths", PathsConfig)
     profile = load_section(params, "profile", ProfileConfig)
     stereo = load_section(params, "stereo", StereoConfig)
-    if group not in params["class_groups"]:
-        raise ValueError(f"class group {group!r} is not in params class_groups {sorted(params['class_groups'])}")
-    classes = list(params["class_groups"][group])
-    seed = int(params["seed"])
+    ev = load_section(params, "stereo_eval", StereoEvalConfig)
+    classes = read_class_group(params, group)
+    seed = read_seed(params)
     tcfg = profile.stereo
     seed_everything(seed)
-    config = net_config(stereo, profile)
+    config = net_config(stereo, tcfg)
     model = HD3Stereo(config)
     if stereo.init_checkpoint:
         load_hd3_checkpoint(model, read_hd3_checkpoint(stereo.init_checkpoint))
+    if stereo.sync_split_decoders:
+        model.sync_split_decoders()
     train_set = StereoFrameSet(paths.frames, paths.depth_gt, paths.masks_gt, "train", classes)
     n_val = len(StereoFrameSet(paths.frames, paths.depth_gt, paths.masks_gt, "val", classes))
     val_set = StereoFrameSet(paths.frames, paths.depth_gt, paths.masks_gt, "val", classes,
@@ -98,19 +189,28 @@ def train(group: str, params: dict[str, Any]) -> None:
         epochs=tcfg.epochs, batch_size=tcfg.batch_size, lr=tcfg.lr, milestones=tuple(tcfg.milestones),
         gamma=tcfg.gamma, checkpoint_every=tcfg.checkpoint_every, log_every=tcfg.log_every,
         num_workers=tcfg.num_workers, seed=seed, grad_clip=tcfg.grad_clip, ema_decay=tcfg.ema_decay,
-        drop_last=True,
+        drop_last=True, warmup_steps=tcfg.warmup_steps, lr_schedule=tcfg.lr_schedule,
     )  # fmt: skip
     ckpt_dir = Path(paths.checkpoints_dir) / f"stereo_{group}"
-    run_key = {"group": group, "classes": classes, "stereo": params["stereo"], "profile": params["profile"]["stereo"],
-               "data": params["data"]}  # fmt: skip
-    result = fit(
-        model, train_set, make_loss(stereo), schedule, ckpt_dir,
-        logger=MetricLogger(Path(paths.logs_dir) / f"stereo_{group}") if is_main_process() else None,
-        val_fn=make_validation(val_set, float(params["stereo_eval"]["far_depth"]), tcfg.device),
-        augment=partial(augment_sample, crop=tuple(tcfg.crop), swap_flip=tcfg.swap_flip),
-        device=tcfg.device, run_key=run_key, restart_on_mismatch=True,
-    )  # fmt: skip
-    if is_main_process():
+    run_key = {"group": group, "classes": classes, "stereo": dataclasses.asdict(stereo),
+               "profile": dataclasses.asdict(tcfg), "far_depth": ev.far_depth,
+               "train_frames": StoreReader(paths.frames, FRAMES).split("train").frame_ids}  # fmt: skip
+    main = is_main_process()
+    reporter = EpochReporter(tcfg.epochs * (len(train_set) // tcfg.batch_size), tcfg.epochs) if main else None
+    try:
+        result = fit(
+            model, train_set, make_loss(stereo, tcfg.levels), schedule, ckpt_dir,
+            logger=MetricLogger(Path(paths.logs_dir) / f"stereo_{group}") if main else None,
+            val_fn=make_validation(val_set, ev.far_depth, tcfg.level_diagnostic_frames,
+                                   reporter.on_epoch if reporter else None, ev.d1_abs_px, ev.d1_rel),
+            augment=partial(augment_sample, crop=(tcfg.crop[0], tcfg.crop[1]), swap_flip=tcfg.swap_flip),
+            device=tcfg.device, run_key=run_key,
+            restart_on_mismatch=True, on_step=reporter.on_step if reporter else None, val_prefix=VAL_PREFIX,
+        )  # fmt: skip
+    finally:
+        if reporter is not None:
+            reporter.close()
+    if main:
         save_stereo_model(Path(paths.stereo_models) / f"{group}.pt", result.model, config,  # type: ignore[arg-type]
                           {"group": group, "classes": classes, "steps": result.step, "history": result.history})
         shutil.rmtree(ckpt_dir, ignore_errors=True)

@@ -15,6 +15,10 @@ stereo:
   crop: [128, 384]          # pixels (h, w), multiples of 64
   swap_flip: true
   grad_clip: null
+  warmup_steps: 0           # linear LR warm-up; > 0 or lr_schedule cosine: the LR changes every step
+  lr_schedule: step         # step: x gamma at the epoch milestones | cosine: decay to 0 over the run
+  level_diagnostic_frames: 4  # val frames of the per-level EPE diagnostic in the training log
+  levels: null               # pyramid levels used, coarse to fine (null: all of stereo.model.corr_range)
   ema_decay: null           # e.g. 0.99: validate and keep a moving average of the weights
   checkpoint_every: 50      # steps
   log_every: 5

@@ -15,6 +15,10 @@ stereo:
   crop: [320, 896]
   swap_flip: true
   grad_clip: null
+  warmup_steps: 0
+  lr_schedule: step
+  level_diagnostic_frames: 4
+  levels: null               # pyramid levels used, coarse to fine (null: all of stereo.model.corr_range)
   ema_decay: null
   checkpoint_every: 500
   log_every: 20

@@ -15,3 +15,4 @@ loss:
   pc_beta: 1.0              # smooth-L1 transition of L_pc, metres
   decomposition: predicted  # GT residuals relative to the predicted coarser levels (as HD3 trains)
 init_checkpoint: null       # a published HD3 stereo checkpoint to start from (both decoders get its weights)
+sync_split_decoders: false # both split decoder chains start from the same initial weights (the paper)

@@ -3,6 +3,8 @@ evaluation of one split against the LiDAR ground truth (:class:`pipeline.eval.st
 
 from __future__ import annotations
 
+import dataclasses
+import time
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +13,7 @@ import torch
 from tqdm import tqdm
 
 from pipeline.eval.stereo import StereoEvaluator, trivial_disparity_priors
+from pipeline.eval.stereo_baselines import SgbmSettings, sgbm_disparity
 from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import focal_length, stereo_baseline
 from pipeline.masks.gt import foreground_mask
@@ -23,7 +26,8 @@ def infer_store(model: HD3Stereo, classes: list[str], frames: str | Path, masks:
                 splits: list[str], producer: str, eval_split: str | None = None, depth_gt: str | Path | None = None,
                 gt_masks: str | Path | None = None, gt_kind: str = "sparse", far_depth: float = 20.0,
                 bin_width: float = 0.05, device: str | torch.device = "cpu", shard_bytes: int = DEFAULT_SHARD_BYTES,
-                progress: bool = True) -> StereoEvaluator | None:  # fmt: skip
+                progress: bool = True, d1_abs_px: float = 3.0, d1_rel: float = 0.05,
+                bands: tuple[float, ...] | list[float] = (20.0, 40.0)) -> StereoEvaluator | None:  # fmt: skip
     """Write the ``disparity`` store ``out`` for ``splits``; evaluate ``eval_split`` when given.
 
     Test-time masks (input of split models) come from ``masks``; the evaluation's foreground pixels
@@ -43,7 +47,8 @@ def infer_store(model: HD3Stereo, classes: list[str], frames: str | Path, masks:
             writer = st.split(split, fr.frame_ids, map_shape=fr.map_shape)
             scoring = split == eval_split
             if scoring:
-                evaluator = StereoEvaluator(far_depth=far_depth, bin_width=bin_width)
+                evaluator = StereoEvaluator(far_depth=far_depth, bin_width=bin_width, d1_abs_px=d1_abs_px,
+                                            d1_rel=d1_rel, bands=bands)  # fmt: skip
                 gt = StoreReader(depth_gt, DEPTH_GT).split(split) if depth_gt else None
                 gm = StoreReader(gt_masks, MASKS).split(split) if gt_masks else mk
             for i in tqdm(range(len(fr)), desc=f"{producer} {split}", disable=not progress):
@@ -59,11 +64,19 @@ def infer_store(model: HD3Stereo, classes: list[str], frames: str | Path, masks:
     return evaluator
 
 
-def evaluate_trivial_baselines(frames: str | Path, depth_gt: str | Path, gt_masks: str | Path, classes: list[str],
-                               gt_kind: str = "sparse", far_depth: float = 20.0,
-                               max_train_frames: int = 200) -> dict[str, dict[str, Any]]:  # fmt: skip
-    """Metrics of the trivial predictors of :func:`trivial_disparity_priors` (fitted on train, scored on
-    val like the network): ``constant`` (median GT disparity) and ``row_median`` (per image row)."""
+def evaluate_baselines(frames: str | Path, depth_gt: str | Path, gt_masks: str | Path, classes: list[str],
+                       gt_kind: str = "sparse", far_depth: float = 20.0, d1_abs_px: float = 3.0, d1_rel: float = 0.05,
+                       sgbm: SgbmSettings | None = None, max_train_frames: int = 200,
+                       progress: bool = True) -> tuple[dict[str, dict[str, Any]], dict[str, float]]:  # fmt: skip
+    """Metrics of the baselines, scored on val like the network (same GT, pixels and metric tree):
+    ``constant`` (median GT disparity) and ``row_median`` (per image row) of
+    :func:`trivial_disparity_priors` fitted on train, and, when ``sgbm`` is given, OpenCV's StereoSGBM
+    (no-match pixels filled along the row; ``no_match_rate`` the fraction of all pixels, of the
+    GT-valid pixels and of the GT-valid foreground pixels that had no match).
+
+    Returns the metrics and the wall-clock seconds per frame of each baseline that runs per frame
+    (``{"sgbm": s}``), kept apart because timings are not reproducible.
+    """
     fr_store = StoreReader(frames, FRAMES)
     gt_store = StoreReader(depth_gt, DEPTH_GT)
     train_gt = gt_store.split("train")
@@ -76,18 +89,36 @@ def evaluate_trivial_baselines(frames: str | Path, depth_gt: str | Path, gt_mask
                              0).astype(np.float32))  # fmt: skip
     constant, rows = trivial_disparity_priors(fits)
     fr, gt, gm = fr_store.split("val"), gt_store.split("val"), StoreReader(gt_masks, MASKS).split("val")
-    evals = {"constant": StereoEvaluator(far_depth), "row_median": StereoEvaluator(far_depth)}
-    for i in range(len(fr)):
+    names = ["constant", "row_median", *(["sgbm"] if sgbm is not None else [])]
+    evals = {n: StereoEvaluator(far_depth, d1_abs_px=d1_abs_px, d1_rel=d1_rel) for n in names}
+    no_match = np.zeros(3, np.float64)  # no-match pixels: all, GT-valid, GT-valid fg
+    totals = np.zeros(3, np.float64)
+    seconds: list[float] = []
+    for i in tqdm(range(len(fr)), desc="stereo baselines val", disable=not progress):
         calib = Calibration.from_array(fr.frame("calib", i))
         h, w = fr.image_shape(i)
         fg = foreground_mask(gm.map("instance", i), gm.ragged("instances", i, "type"), classes)
+        gt_depth = gt.map(gt_kind, i)
         preds = {"constant": np.full((h, w), constant, np.float32),
                  "row_median": np.repeat(rows[:h, None], w, axis=1).astype(np.float32)}  # fmt: skip
+        if sgbm is not None:
+            start = time.perf_counter()
+            preds["sgbm"], missing = sgbm_disparity(fr.map("left", i), fr.map("right", i), sgbm)
+            seconds.append(time.perf_counter() - start)
+            ok = gt_depth > 0
+            no_match += [missing.sum(), (missing & ok).sum(), (missing & ok & fg).sum()]
+            totals += [missing.size, ok.sum(), (ok & fg).sum()]
         for name, pred in preds.items():
-            evals[name].add(pred, np.ones_like(pred), gt.map(gt_kind, i), fg, focal_length(calib)[0],
+            evals[name].add(pred, np.ones_like(pred), gt_depth, fg, focal_length(calib)[0],
                             stereo_baseline(calib))  # fmt: skip
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     for name, ev in evals.items():
         r = ev.result()
-        out[name] = {k: r[k] for k in ("epe", "d1", "absrel", "silog")}
-    return out
+        out[name] = {k: r[k] for k in ("epe", "d1", "epe_subsets", "d1_subsets", "absrel", "silog", "rmse")}
+    if sgbm is not None:
+        rate = no_match / np.maximum(totals, 1)
+        out["sgbm"]["no_match_rate"] = {"all_pixels": float(rate[0]), "gt_valid": float(rate[1]),
+                                        "gt_valid_fg": float(rate[2])}  # fmt: skip
+        out["sgbm"]["settings"] = dataclasses.asdict(sgbm)
+    timing = {"sgbm": float(np.mean(seconds))} if seconds else {}
+    return out, timing

@@ -52,6 +52,7 @@ ValFn = Callable[[nn.Module, int], Mapping[str, float]]
 OptimizerFactory = Callable[[list[nn.Parameter], float], torch.optim.Optimizer]
 CHECKPOINT_NAME = "last.pt"
 _END = object()  # end of an epoch's batches
+LR_SCHEDULES = ("step", "cosine")
 _CHECKPOINT_KEYS = ("model", "optimizer", "scheduler", "progress", "run", "history")
 
 
@@ -69,6 +70,8 @@ class TrainSchedule:
     what validation sees and what ``fit`` returns -- it evens out
     the step-to-step noise of small batches; ``deterministic`` selects
     deterministic kernels (:func:`pipeline.train.seeding.deterministic_mode`, warn-only).
+    ``warmup_steps`` > 0 or ``lr_schedule="cosine"`` switch to a per-step LR (:meth:`lr_factor`):
+    a linear warm-up, then the milestones (``"step"``) or a cosine decay to 0 over the remaining steps.
     """
 
     epochs: int
@@ -85,6 +88,8 @@ class TrainSchedule:
     shuffle: bool = True
     drop_last: bool = False
     deterministic: bool = True
+    warmup_steps: int = 0
+    lr_schedule: str = "step"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "milestones", tuple(self.milestones))  # accept lists from configs
@@ -101,6 +106,8 @@ class TrainSchedule:
             problems.append("grad_clip must be > 0 or None")
         if self.ema_decay is not None and not 0 < self.ema_decay < 1:
             problems.append("ema_decay must be in (0, 1) or None")
+        if self.warmup_steps < 0 or self.lr_schedule not in LR_SCHEDULES:
+            problems.append(f"warmup_steps must be >= 0 and lr_schedule one of {LR_SCHEDULES}")
         if problems:
             raise ValueError(f"invalid TrainSchedule {self}: " + "; ".join(problems))
 
@@ -109,7 +116,26 @@ class TrainSchedule:
         keep = ("batch_size", "lr", "milestones", "gamma", "seed", "grad_clip", "ema_decay", "shuffle", "drop_last")
         settings = {k: v for k, v in asdict(self).items() if k in keep}
         settings["milestones"] = list(self.milestones)
+        if self.per_step_lr:  # only then: older checkpoints of the epoch-wise schedule still resume
+            settings.update(warmup_steps=self.warmup_steps, lr_schedule=self.lr_schedule, epochs=self.epochs)
         return settings
+
+    @property
+    def per_step_lr(self) -> bool:
+        """Whether the LR follows a per-step schedule (warm-up or cosine) instead of epoch milestones."""
+        return self.warmup_steps > 0 or self.lr_schedule != "step"
+
+    def lr_factor(self, step: int, steps_per_epoch: int) -> float:
+        """LR multiplier for optimizer step ``step`` (0-based) of a per-step schedule: a linear warm-up
+        over ``warmup_steps``, times ``gamma`` per milestone passed (``"step"``) or a cosine from 1 to 0
+        over the steps after the warm-up (``"cosine"``)."""
+        warm = min(1.0, (step + 1) / self.warmup_steps) if self.warmup_steps > 0 else 1.0
+        if self.lr_schedule == "cosine":
+            total = max(1, self.epochs * steps_per_epoch - self.warmup_steps)
+            t = min(1.0, max(0, step - self.warmup_steps) / total)
+            return warm * 0.5 * (1.0 + math.cos(math.pi * t))
+        epoch = step // max(1, steps_per_epoch)
+        return warm * self.gamma ** sum(1 for m in self.milestones if epoch >= m)
 
 
 @dataclass(frozen=True)
@@ -161,13 +187,14 @@ class _Run:
     model: nn.Module
     wrapped: nn.Module
     optimizer: torch.optim.Optimizer
-    scheduler: torch.optim.lr_scheduler.MultiStepLR
+    scheduler: torch.optim.lr_scheduler.LRScheduler
     schedule: TrainSchedule
     ctx: DistContext
     settings: dict[str, Any]
     path: Path
     logger: MetricLogger | None  # None on ranks other than 0
     ema: nn.Module | None = None  # moving average of the weights (schedule.ema_decay)
+    val_prefix: str = "val/"
     progress: _Progress = field(default_factory=_Progress)
     history: list[dict[str, float]] = field(default_factory=list)
 
@@ -313,6 +340,8 @@ def _train_epoch(
         if s.grad_clip is not None:
             torch.nn.utils.clip_grad_norm_(params, s.grad_clip)
         run.optimizer.step()
+        if s.per_step_lr:
+            run.scheduler.step()
         _update_ema(run)
         p.step += 1
         p.position += 1
@@ -337,7 +366,8 @@ def _end_epoch(run: _Run, val_fn: ValFn | None) -> None:
         "lr": float(run.optimizer.param_groups[0]["lr"]),
     }
     record.update({f"train_epoch/{k}": v / max(p.epoch_count, 1) for k, v in p.epoch_sums.items()})
-    run.scheduler.step()
+    if not run.schedule.per_step_lr:
+        run.scheduler.step()
     if val_fn is not None:
         metrics = None
         if run.ctx.is_main:
@@ -345,7 +375,7 @@ def _end_epoch(run: _Run, val_fn: ValFn | None) -> None:
             evaluated = run.ema if run.ema is not None else run.model
             evaluated.eval()
             with torch.no_grad():
-                metrics = {f"val/{k}": float(v) for k, v in val_fn(evaluated, p.epoch).items()}
+                metrics = {f"{run.val_prefix}{k}": float(v) for k, v in val_fn(evaluated, p.epoch).items()}
             run.model.train()
         record.update(broadcast_from_main(metrics, run.ctx))
     run.history.append(record)
@@ -372,6 +402,7 @@ def fit(
     restart_on_mismatch: bool = False,
     run_key: Mapping[str, Any] | None = None,
     find_unused_parameters: bool = False,
+    val_prefix: str = "val/",
 ) -> FitResult:
     """Train ``model`` on ``dataset`` following ``schedule``; resume from ``checkpoint_dir/last.pt``.
 
@@ -385,6 +416,7 @@ def fit(
     ``run_key``: a JSON-compatible dict for what else must match, e.g. the stage's model and data
     params) is an error, or ignored with a warning when ``restart_on_mismatch``; ``resume=False``
     always starts afresh (overwriting it). ``find_unused_parameters`` is passed to DDP.
+    ``val_prefix`` names the validation metrics in the history and logs (default ``val/``).
     """
     try:
         key = json.loads(json.dumps(dict(run_key or {})))  # normalised: tuples become lists
@@ -399,11 +431,18 @@ def fit(
     ):
         model.to(ctx.device)
         optimizer = (optimizer_factory or _adam)(trainable(model.parameters()), schedule.lr)
-        scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(schedule.milestones), schedule.gamma)
+        scheduler: torch.optim.lr_scheduler.LRScheduler
+        if schedule.per_step_lr:
+            per_epoch = batches_per_epoch(len(data), schedule.batch_size, schedule.drop_last)
+            scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda k: schedule.lr_factor(k, per_epoch))
+        else:
+            scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(schedule.milestones), schedule.gamma)
         settings = {**schedule.trajectory_settings(), "num_samples": len(data), "run_key": key}
         path = Path(checkpoint_dir) / CHECKPOINT_NAME
         main_logger = logger if ctx.is_main else None
-        run = _Run(model, model, optimizer, scheduler, schedule, ctx, settings, path, main_logger)
+        run = _Run(
+            model, model, optimizer, scheduler, schedule, ctx, settings, path, main_logger, val_prefix=val_prefix
+        )
         if schedule.ema_decay is not None:
             run.ema = copy.deepcopy(model).requires_grad_(False)
         resumed = _restore(run, restart_on_mismatch) if resume else None

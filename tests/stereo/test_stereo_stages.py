@@ -1,0 +1,116 @@
+"""The infer_stereo stage on tiny real stores: the metrics file says what it measured, keeps timings
+out, does not change on a re-run, a failed run leaves the previous output intact, and an empty val
+split is a clear error."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import yaml
+
+import stages.infer_stereo as infer_stage
+from pipeline.stereo import HD3Stereo
+from pipeline.stereo.persist import save_stereo_model
+from pipeline.train import seed_everything
+from stages import depth_gt, ingest, mask_gt, synthesize
+from stages.compose_params import compose
+from stages.config import StereoConfig, StereoTrainConfig, load_section
+from stages.train_stereo import net_config
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ["profile=tiny", "masks=labels", "data.synth.n_train=2", "data.synth.n_val=2", "data.synth.scale=0.25"]
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """Tiny synthetic stores plus an untrained tiny stereo model file, in a scratch project dir."""
+    root = tmp_path_factory.mktemp("stereo_stage")
+    params_file = root / "params.yaml"
+    params_file.write_text(compose(TINY, conf_dir=ROOT / "conf"))
+    cwd = Path.cwd()
+    os.chdir(root)
+    try:
+        for stage in (synthesize, ingest, depth_gt, mask_gt):
+            stage.main(["--params", str(params_file)])
+        params = yaml.safe_load(params_file.read_text())
+        seed_everything(0)
+        stereo = load_section(params, "stereo", StereoConfig)
+        config = net_config(stereo, load_section(params, "profile.stereo", StereoTrainConfig))
+        save_stereo_model(Path(params["paths"]["stereo_models"]) / "car.pt", HD3Stereo(config), config, {})
+        yield root
+    finally:
+        os.chdir(cwd)
+
+
+@pytest.fixture()
+def in_project(project: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.chdir(project)
+    return project
+
+
+def _metrics(project: Path) -> dict:
+    return json.loads((project / "data/metrics/stereo.json").read_text())
+
+
+def test_metrics_record_settings_and_baselines_and_no_timings(in_project: Path) -> None:
+    infer_stage.main(["--params", "params.yaml"])
+    m = _metrics(in_project)
+    s = m["settings"]
+    assert s["gt"] == "sparse" and "LiDAR" in s["gt_description"]
+    assert s["far_depth_m"] == 20.0
+    assert s["d1"]["abs_px"] == 3.0 and s["d1"]["rel"] == 0.05
+    assert s["test_masks"]["name"] == "labels" and s["test_masks"]["oracle"] is True
+    assert "ORACLE" in s["test_masks"]["note"]
+    assert "seconds_per_frame" not in json.dumps(m)  # timings live beside the store, not in git
+    timing = json.loads((in_project / "data/derived/disparity/timing.json").read_text())
+    assert timing["groups"]["car"]["network_seconds_per_frame"] > 0
+    assert timing["groups"]["car"]["sgbm_seconds_per_frame"] > 0
+    for name in ("sgbm", "row_median", "constant"):
+        b = m["baselines"][name]
+        for key in ("epe_subsets", "d1_subsets", "absrel", "silog"):
+            assert set(b[key]) == {"all", "fg", "fg_far"}, (name, key)
+    assert 0 < m["baselines"]["sgbm"]["no_match_rate"]["all_pixels"] < 1
+    assert set(m["confidence"]["bands"]) == {"0-20m", "20-40m", "40+m"}
+
+
+def test_rerun_leaves_the_metrics_file_unchanged(in_project: Path) -> None:
+    infer_stage.main(["--params", "params.yaml"])
+    first = (in_project / "data/metrics/stereo.json").read_bytes()
+    infer_stage.main(["--params", "params.yaml"])
+    assert (in_project / "data/metrics/stereo.json").read_bytes() == first
+
+
+def test_failed_run_leaves_the_previous_output_intact(in_project: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    infer_stage.main(["--params", "params.yaml"])
+    out = in_project / "data/derived/disparity"
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    metrics_before = (in_project / "data/metrics/stereo.json").read_bytes()
+    real = infer_stage.infer_store
+
+    def dies_mid_way(*args, **kwargs):  # type: ignore[no-untyped-def]
+        real(*args, **kwargs)  # the new store is written ...
+        raise KeyboardInterrupt("killed")  # ... and the run dies before it is swapped in
+
+    monkeypatch.setattr(infer_stage, "infer_store", dies_mid_way)
+    with pytest.raises(KeyboardInterrupt):
+        infer_stage.main(["--params", "params.yaml"])
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
+    assert (in_project / "data/metrics/stereo.json").read_bytes() == metrics_before
+
+
+def test_empty_val_split_is_a_clear_error(project: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    for key in ("synthetic_root", "depth_gt", "masks_gt", "stereo_models"):
+        params["paths"][key] = str(project / params["paths"][key])
+    params["data"]["root"] = str(project / params["data"]["root"])
+    params["data"]["splits"] = ["train"]  # a frames store without a val split
+    params["masks"]["store"] = params["paths"]["masks_gt"]
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    monkeypatch.chdir(tmp_path)
+    ingest.main(["--params", "params.yaml"])
+    with pytest.raises(ValueError, match="val split is missing or has no frames"):
+        infer_stage.main(["--params", "params.yaml"])
