@@ -1,0 +1,1 @@
+"""Evaluation: KITTI object AP (devkit semantics), depth and stereo metrics."""

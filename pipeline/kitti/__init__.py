@@ -1,0 +1,1 @@
+"""KITTI object format: calib, labels, velodyne, images, planes, ImageSets, ingest into zarr."""
