@@ -272,3 +272,159 @@ stages:
           cache: false
           x: confidence_lo
           y: error_median
+
+  train_detector:
+    foreach: ${profile.stereo_groups}
+    do:
+      cmd: python -m stages.train_detector --group ${item}
+      deps:
+        - ${paths.clouds_dir}
+        - ${paths.frames}
+        - pipeline/__init__.py
+        - pipeline/detector/__init__.py
+        - pipeline/detector/coder.py
+        - pipeline/detector/config.py
+        - pipeline/detector/data.py
+        - pipeline/detector/losses.py
+        - pipeline/detector/model.py
+        - pipeline/detector/network.py
+        - pipeline/detector/ops.py
+        - pipeline/detector/proposals.py
+        - pipeline/detector/roi.py
+        - pipeline/detector/schedule.py
+        - pipeline/detector/targets.py
+        - pipeline/geometry/__init__.py
+        - pipeline/geometry/boxes.py
+        - pipeline/geometry/calibration.py
+        - pipeline/geometry/frames.py
+        - pipeline/geometry/iou.py
+        - pipeline/kitti/__init__.py
+        - pipeline/kitti/errors.py
+        - pipeline/kitti/labels.py
+        - pipeline/store.py
+        - pipeline/synth/__init__.py
+        - pipeline/synth/config.py
+        - pipeline/train/__init__.py
+        - pipeline/train/checkpoint.py
+        - pipeline/train/data.py
+        - pipeline/train/distributed.py
+        - pipeline/train/errors.py
+        - pipeline/train/live.py
+        - pipeline/train/loop.py
+        - pipeline/train/seeding.py
+        - stages/__init__.py
+        - stages/config.py
+        - stages/detector_common.py
+        - stages/train_detector.py
+      params:
+        - seed
+        - detector
+        - profile.detector
+        - class_groups.${item}
+      outs:
+        - ${paths.detector_models}/${item}.pt
+      metrics:
+        - ${paths.logs_dir}/detector_${item}_rcnn/metrics.json:
+            cache: false
+            persist: true
+      plots:
+        - ${paths.logs_dir}/detector_${item}_rpn/plots/metrics:
+            cache: false
+            persist: true
+            x: step
+        - ${paths.logs_dir}/detector_${item}_rcnn/plots/metrics:
+            cache: false
+            persist: true
+            x: step
+
+  detect:
+    foreach: ${profile.stereo_groups}
+    do:
+      cmd: python -m stages.detect --group ${item}
+      deps:
+        - ${paths.clouds_dir}
+        - ${paths.frames}
+        - ${paths.detector_models}/${item}.pt
+        - pipeline/__init__.py
+        - pipeline/detector/__init__.py
+        - pipeline/detector/coder.py
+        - pipeline/detector/config.py
+        - pipeline/detector/data.py
+        - pipeline/detector/losses.py
+        - pipeline/detector/model.py
+        - pipeline/detector/network.py
+        - pipeline/detector/ops.py
+        - pipeline/detector/proposals.py
+        - pipeline/detector/roi.py
+        - pipeline/detector/targets.py
+        - pipeline/geometry/__init__.py
+        - pipeline/geometry/boxes.py
+        - pipeline/geometry/calibration.py
+        - pipeline/geometry/frames.py
+        - pipeline/geometry/iou.py
+        - pipeline/kitti/__init__.py
+        - pipeline/kitti/errors.py
+        - pipeline/kitti/labels.py
+        - pipeline/store.py
+        - pipeline/synth/__init__.py
+        - pipeline/synth/config.py
+        - pipeline/train/__init__.py
+        - pipeline/train/checkpoint.py
+        - pipeline/train/data.py
+        - pipeline/train/distributed.py
+        - pipeline/train/errors.py
+        - pipeline/train/live.py
+        - pipeline/train/loop.py
+        - pipeline/train/seeding.py
+        - stages/__init__.py
+        - stages/config.py
+        - stages/detect.py
+        - stages/detector_common.py
+      params:
+        - seed
+        - detector
+        - profile.detector.threads
+        - class_groups.${item}
+      outs:
+        - ${paths.detections_dir}/${item}.zarr
+        - ${paths.detections_dir}/${item}_txt
+
+  evaluate:
+    cmd: python -m stages.evaluate
+    deps:
+      - ${paths.frames}
+      - ${paths.detections_dir}
+      - pipeline/__init__.py
+      - pipeline/eval/__init__.py
+      - pipeline/eval/kitti.py
+      - pipeline/eval/kitti_match.py
+      - pipeline/geometry/__init__.py
+      - pipeline/geometry/boxes.py
+      - pipeline/geometry/calibration.py
+      - pipeline/geometry/frames.py
+      - pipeline/geometry/iou.py
+      - pipeline/kitti/__init__.py
+      - pipeline/kitti/errors.py
+      - pipeline/kitti/labels.py
+      - pipeline/kitti/layout.py
+      - pipeline/store.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - stages/__init__.py
+      - stages/config.py
+      - stages/evaluate.py
+    params:
+      - data.name
+      - data.synth.scale
+      - profile.stereo_groups
+      - class_groups
+    outs:
+      - ${paths.detection_results}
+    metrics:
+      - ${paths.metrics_dir}/detection.json:
+          cache: false
+    plots:
+      - ${paths.plots_dir}/detection:
+          cache: false
+          x: recall
+          y: 3d_moderate_loose

@@ -40,9 +40,13 @@ def main() -> None:
     for radius, ns in ((0.1, 16), (0.5, 32)):
         t_grid = _best(lambda: ops.ball_query(p, c, radius, ns))
         t_cdist = _best(lambda: ops.ball_query_cdist(pt, ct, radius, ns), repeat=1)
-        same = np.array_equal(ops.ball_query(p, c, radius, ns).numpy(), ops.ball_query_cdist(pt, ct, radius, ns).numpy())
-        print(f"ball query 4096 x 16384 r={radius} ns={ns}: grid {t_grid:.4f} s, cdist {t_cdist:.4f} s, "
-              f"speed-up {t_cdist / t_grid:.1f}x (target >= 5x), identical {same}")
+        same = np.array_equal(
+            ops.ball_query(p, c, radius, ns).numpy(), ops.ball_query_cdist(pt, ct, radius, ns).numpy()
+        )
+        print(
+            f"ball query 4096 x 16384 r={radius} ns={ns}: grid {t_grid:.4f} s, cdist {t_cdist:.4f} s, "
+            f"speed-up {t_cdist / t_grid:.1f}x (target >= 5x), identical {same}"
+        )
     t_nn = _best(lambda: ops.three_nn(pt[None], ct[None]))
     t_nn_ref = _best(lambda: ops.three_nn_reference(pt[:4096], ct), repeat=1) * 4
     print(f"three-NN 16384 <- 4096: KD-tree {t_nn:.4f} s, brute force (extrapolated) {t_nn_ref:.4f} s")

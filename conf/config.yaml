@@ -25,6 +25,9 @@ paths:
   plots_dir: data/plots
   stereo_models: data/models/stereo
   checkpoints_dir: data/checkpoints
+  detector_models: data/models/detector
+  detections_dir: data/derived/detections
+  detection_results: data/derived/kitti_results
 
 # Object classes of each stereo/detector model (the paper trains one model for cars and one for
 # pedestrians and cyclists); profile.stereo_groups picks which groups a run trains.

@@ -42,6 +42,9 @@ class PathsConfig:
     plots_dir: str
     stereo_models: str
     checkpoints_dir: str
+    detector_models: str = "data/models/detector"
+    detections_dir: str = "data/derived/detections"
+    detection_results: str = "data/derived/kitti_results"
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,7 @@ class ProfileConfig:
     shard_mb: int
     stereo_groups: list[str]
     stereo: StereoTrainConfig
+    detector: DetectorTrainConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -227,3 +231,107 @@ def stage_parser(description: str) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--params", default=None, help="params file (default: $CGSTEREO_PARAMS or params.yaml)")
     return parser
+
+
+@dataclass  # not frozen: an optional section of ProfileConfig (OmegaConf merges into it)
+class DetectorPhaseConfig:
+    """One training phase of the detector (``profile.detector.rpn`` / ``.rcnn``): one-cycle Adam."""
+
+    epochs: int
+    batch_size: int
+    lr: float  # the one-cycle maximum
+
+
+@dataclass  # not frozen: an optional section of ProfileConfig (OmegaConf merges into it)
+class DetectorTrainConfig:
+    """Sizes and schedules of the PointRCNN detector (``profile.detector``); structure in ``detector``."""
+
+    num_points: int
+    width: float
+    sa_npoints: list[int]
+    sa_nsamples: list[int]
+    roi_points: int
+    rcnn_npoints: list[int]
+    rcnn_nsample: int
+    rois_per_frame: int
+    gt_sample_range: list[int]
+    rpn: DetectorPhaseConfig
+    rcnn: DetectorPhaseConfig
+    checkpoint_every: int
+    log_every: int
+    num_workers: int
+    nproc: int
+    device: str
+    threads: int = 0  # torch intra-op threads of the detector stages (0: torch's default)
+
+
+@dataclass(frozen=True)
+class DetectorTargetsConfig:
+    gt_extra_width: float
+    fg_ratio: float
+    reg_fg_thresh: float
+    cls_fg_thresh: float
+    cls_bg_thresh: float
+    cls_bg_thresh_lo: float
+    hard_bg_ratio: float
+    roi_jitter: bool
+
+
+@dataclass(frozen=True)
+class DetectorAugmentConfig:
+    rotation: float
+    scale: list[float]
+    flip: bool
+    gt_sampling: bool
+    gt_sample_min_points: int
+    gt_sample_tries: int
+    hard_fraction: float
+    hard_max_points: int
+
+
+@dataclass(frozen=True)
+class DetectorProposalConfig:
+    pre_nms: int
+    post_nms: int
+    nms_threshold: float
+    split_depth: float
+    max_depth: float
+    near_fraction: float
+
+
+@dataclass(frozen=True)
+class DetectorOptimConfig:
+    div_factor: float
+    pct_start: float
+    moms: list[float]
+    weight_decay: float
+    grad_clip: float | None
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """The detector's structure and method constants (``detector``), PointRCNN's published values."""
+
+    name: str
+    use_confidence: bool
+    far_depth: float
+    sa_radii: list[list[float]]
+    loc_scope: float
+    loc_bin_size: float
+    num_head_bin: int
+    pool_extra_width: float
+    rcnn_radii: list[float]
+    rcnn_loc_scope: float
+    rcnn_loc_bin_size: float
+    rcnn_num_head_bin: int
+    depth_normalizer: float
+    seg_threshold: float
+    focal_alpha: float
+    focal_gamma: float
+    targets: DetectorTargetsConfig
+    augment: DetectorAugmentConfig
+    train_proposals: DetectorProposalConfig
+    test_proposals: DetectorProposalConfig
+    score_threshold: float
+    final_nms: float
+    optim: DetectorOptimConfig

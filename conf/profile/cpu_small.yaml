@@ -26,3 +26,27 @@ stereo:
   val_frames: 12
   nproc: 1                  # > 1: torchrun with DistributedDataParallel
   device: cpu
+detector:                   # PointRCNN sizes and schedules (structure and constants in conf/detector)
+  num_points: 4096          # input points per frame (published 16384)
+  width: 0.5                # MLP width multiplier (1.0 = published)
+  sa_npoints: [1024, 256, 64, 16]    # published 4096, 1024, 256, 64
+  sa_nsamples: [16, 32]
+  roi_points: 128           # points pooled per RoI (published 512)
+  rcnn_npoints: [32, 8]     # RCNN set-abstraction centres (published 128, 32)
+  rcnn_nsample: 16          # (published 64; OpenPCDet 16)
+  rois_per_frame: 32        # RCNN training RoIs per frame (published 64)
+  gt_sample_range: [10, 15] # GT-sampling: randint(lo, hi) extra objects per frame (published 10..14)
+  rpn:                      # measured under load (1 thread): 0.45 s per frame-step + 0.1 s augmentation
+    epochs: 6
+    batch_size: 4
+    lr: 2.0e-3              # one-cycle maximum (published 0.002)
+  rcnn:                     # 0.42 s per frame-step
+    epochs: 4
+    batch_size: 4
+    lr: 2.0e-3
+  checkpoint_every: 50      # steps
+  log_every: 5
+  num_workers: 0
+  nproc: 1
+  device: cpu
+  threads: 1                # torch threads: with 2 threads on a shared 2-core machine steps were 4x slower

@@ -26,3 +26,27 @@ stereo:
   val_frames: 200
   nproc: 8
   device: cuda
+detector:                   # the published PointRCNN (tools/cfgs/default.yaml; paper Sec. IV: RCNN 50 epochs)
+  num_points: 16384
+  width: 1.0
+  sa_npoints: [4096, 1024, 256, 64]
+  sa_nsamples: [16, 32]
+  roi_points: 512
+  rcnn_npoints: [128, 32]
+  rcnn_nsample: 64
+  rois_per_frame: 64
+  gt_sample_range: [10, 15]
+  rpn:
+    epochs: 200
+    batch_size: 16
+    lr: 2.0e-3
+  rcnn:
+    epochs: 50
+    batch_size: 4
+    lr: 2.0e-3
+  checkpoint_every: 500
+  log_every: 20
+  num_workers: 8
+  nproc: 1
+  device: cuda
+  threads: 0

@@ -232,15 +232,18 @@ def global_augment(sample: dict[str, Any], cfg: AugmentConfig, rng: np.random.Ge
     return out
 
 
-def prepare_input(points: np.ndarray, num_points: int, use_confidence: bool, rng: np.random.Generator) -> np.ndarray:
-    """Crop to the area scope, sample ``num_points``, select channels: (num_points, 3 [+ 1]) float32.
+def prepare_input(points: np.ndarray, num_points: int, use_confidence: bool, rng: np.random.Generator,
+                  far_depth: float = 40.0) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Crop to the area scope and sample ``num_points`` (:func:`sample_points`).
 
-    The confidence channel is fed shifted by -0.5 (as PointRCNN feeds its intensity channel).
+    Returns the sampled points (num_points, 4) float32 and the network input (num_points, 3 [+ 1])
+    float32: xyz, and with ``use_confidence`` the 4th channel shifted by -0.5 (as PointRCNN feeds its
+    intensity channel). No point inside the scope is a ValueError for the caller to name the frame.
     """
     p = crop_to_scope(points)
     if len(p) == 0:
         raise ValueError("no point inside the detector's area scope")
-    p = p[sample_points(p, num_points, rng)]
+    raw = np.ascontiguousarray(p[sample_points(p, num_points, rng, far_depth)], np.float32)
     if use_confidence:
-        return np.column_stack([p[:, :3], p[:, 3] - 0.5]).astype(np.float32)
-    return np.ascontiguousarray(p[:, :3], np.float32)
+        return raw, np.column_stack([raw[:, :3], raw[:, 3] - 0.5]).astype(np.float32)
+    return raw, np.ascontiguousarray(raw[:, :3], np.float32)

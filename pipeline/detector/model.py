@@ -120,13 +120,14 @@ def point_extras(raw: torch.Tensor, seg_prob: torch.Tensor, cfg: DetectorNetConf
 
 def pool_rois(raw: torch.Tensor, extras: torch.Tensor, feats: torch.Tensor, rois: torch.Tensor,
               cfg: DetectorNetConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # fmt: skip
-    """One frame: pooled canonical RCNN inputs (R, S, 3 + E), RPN features (R, C, S), empty flags (R,)."""
+    """One frame: (N, 4) points, (N, E) extras, (N, C) RPN features -> pooled canonical RCNN inputs
+    (R, S, 3 + E), RPN features (R, S, C), empty flags (R,)."""
     c_e = extras.shape[1]
-    xyz, f, empty = roi_pool(raw[:, :3], torch.cat([extras, feats.t()], dim=1), rois, cfg.roi_points,
+    xyz, f, empty = roi_pool(raw[:, :3], torch.cat([extras, feats], dim=1), rois, cfg.roi_points,
                              cfg.pool_extra_width)  # fmt: skip
     canon = to_canonical_points(xyz, rois)
     pts = torch.cat([canon, f[..., :c_e]], dim=2)
-    return pts, f[..., c_e:].transpose(1, 2).contiguous(), empty
+    return pts, f[..., c_e:].contiguous(), empty
 
 
 class RCNNPhase(nn.Module):

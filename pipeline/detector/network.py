@@ -21,51 +21,58 @@ def _w(c: int, width: float) -> int:
     return max(8, int(round(c * width)))
 
 
-def _mlp2d(channels: list[int], bn: bool = True) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for a, b in zip(channels[:-1], channels[1:]):
-        layers += [nn.Conv2d(a, b, 1, bias=not bn)] + ([nn.BatchNorm2d(b)] if bn else []) + [nn.ReLU(inplace=True)]
-    return nn.Sequential(*layers)
+class PointMLP(nn.Module):
+    """Shared per-point MLP on the last dimension (Linear [+ BatchNorm] + ReLU per layer), any leading shape.
 
+    Channel-last ``Linear`` is several times faster on CPU than the equivalent 1x1 ``Conv2d`` of the
+    published channel-first code; the arithmetic is the same.
+    """
 
-def _mlp1d(channels: list[int], bn: bool = True) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for a, b in zip(channels[:-1], channels[1:]):
-        layers += [nn.Conv1d(a, b, 1, bias=not bn)] + ([nn.BatchNorm1d(b)] if bn else []) + [nn.ReLU(inplace=True)]
-    return nn.Sequential(*layers)
+    def __init__(self, channels: list[int], bn: bool = True, last_relu: bool = True) -> None:
+        super().__init__()
+        self.linears = nn.ModuleList([nn.Linear(a, b, bias=not bn) for a, b in zip(channels[:-1], channels[1:])])
+        self.norms = nn.ModuleList([nn.BatchNorm1d(b) for b in channels[1:]]) if bn else None
+        self.last_relu = last_relu
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        lead = x.shape[:-1]
+        x = x.reshape(-1, x.shape[-1])
+        for i, lin in enumerate(self.linears):
+            x = lin(x)
+            if self.norms is not None:
+                x = self.norms[i](x)
+            if self.last_relu or i < len(self.linears) - 1:
+                x = torch.relu(x)
+        return x.reshape(*lead, x.shape[-1])
 
 
 class SetAbstractionMSG(nn.Module):
     """FPS ``npoint`` centres (all points when ``npoint`` is None: global pooling), ball-query groups at
     each radius, relative xyz (metres, not divided by the radius) concatenated to the features, shared
-    MLP, max over the group; scales concatenated."""
+    MLP, max over the group; scales concatenated. Channel-last: (B, N, C) features."""
 
     def __init__(self, npoint: int | None, radii: list[float], nsamples: list[int], in_ch: int,
                  mlps: list[list[int]], bn: bool = True) -> None:  # fmt: skip
         super().__init__()
         self.npoint, self.radii, self.nsamples = npoint, radii, nsamples
-        self.mlps = nn.ModuleList([_mlp2d([in_ch + 3, *m], bn) for m in mlps])
+        self.mlps = nn.ModuleList([PointMLP([in_ch + 3, *m], bn) for m in mlps])
         self.out_channels = sum(m[-1] for m in mlps)
 
     def forward(self, xyz: torch.Tensor, feats: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, N, 3), (B, C, N) or None -> centres (B, S, 3), features (B, C_out, S)."""
-        if self.npoint is None:  # group everything around the origin
-            grouped = xyz.transpose(1, 2)[:, :, None, :]
-            if feats is not None:
-                grouped = torch.cat([grouped, feats[:, :, None, :]], dim=1)
-            out = self.mlps[0](grouped).max(dim=3).values
-            return xyz.new_zeros(xyz.shape[0], 1, 3), out
+        """(B, N, 3), (B, N, C) or None -> centres (B, S, 3), features (B, S, C_out)."""
+        if self.npoint is None:  # one group of every point, coordinates as they are
+            g = xyz if feats is None else torch.cat([xyz, feats], dim=2)
+            return xyz.new_zeros(xyz.shape[0], 1, 3), self.mlps[0](g).max(dim=1, keepdim=True).values
         idx = ops.farthest_point_sample(xyz, self.npoint).to(xyz.device)
-        centres = ops.gather_points(xyz.transpose(1, 2).contiguous(), idx).transpose(1, 2).contiguous()
+        centres = ops.group_last(xyz, idx)
         outs = []
-        xyz_t = xyz.transpose(1, 2).contiguous()
         for radius, ns, mlp in zip(self.radii, self.nsamples, self.mlps):
             nidx = ops.ball_query(xyz, centres, radius, ns).to(xyz.device)
-            g = ops.group_points(xyz_t, nidx) - centres.transpose(1, 2)[:, :, :, None]
+            g = ops.group_last(xyz, nidx) - centres[:, :, None, :]
             if feats is not None:
-                g = torch.cat([g, ops.group_points(feats, nidx)], dim=1)
-            outs.append(mlp(g).max(dim=3).values)
-        return centres, torch.cat(outs, dim=1)
+                g = torch.cat([g, ops.group_last(feats, nidx)], dim=3)
+            outs.append(mlp(g).max(dim=2).values)
+        return centres, torch.cat(outs, dim=2)
 
 
 class FeaturePropagation(nn.Module):
@@ -73,14 +80,14 @@ class FeaturePropagation(nn.Module):
 
     def __init__(self, channels: list[int]) -> None:
         super().__init__()
-        self.mlp = _mlp1d(channels)
+        self.mlp = PointMLP(channels)
 
     def forward(self, dense_xyz: torch.Tensor, sparse_xyz: torch.Tensor, dense_feats: torch.Tensor | None,
                 sparse_feats: torch.Tensor) -> torch.Tensor:  # fmt: skip
         dist, idx = ops.three_nn(dense_xyz, sparse_xyz)
-        x = ops.interpolate(sparse_feats, dist.to(sparse_feats.device), idx.to(sparse_feats.device))
+        x = ops.interpolate_last(sparse_feats, dist.to(sparse_feats.device), idx.to(sparse_feats.device))
         if dense_feats is not None:
-            x = torch.cat([x, dense_feats], dim=1)
+            x = torch.cat([x, dense_feats], dim=2)
         return self.mlp(x)
 
 
@@ -114,9 +121,9 @@ class PointNet2MSG(nn.Module):
         self.out_channels = ch
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
-        """(B, N, 3 + C_in) -> (B, C_out, N) point-wise features."""
+        """(B, N, 3 + C_in) -> (B, N, C_out) point-wise features."""
         xyz = points[..., :3].contiguous()
-        feats = points[..., 3:].transpose(1, 2).contiguous() if points.shape[-1] > 3 else None
+        feats = points[..., 3:].contiguous() if points.shape[-1] > 3 else None
         xyzs, fs = [xyz], [feats]
         for sa in self.sa:
             x, f = sa(xyzs[-1], fs[-1])
@@ -138,28 +145,23 @@ class RPN(nn.Module):
         self.layout = BinLayout(cfg.loc_scope, cfg.loc_bin_size, cfg.num_head_bin)
         self.backbone = PointNet2MSG(cfg)
         c = self.backbone.out_channels
-        self.cls_head = nn.Sequential(_mlp1d([c, c]), nn.Dropout(0.5), nn.Conv1d(c, len(cfg.classes), 1))
-        self.reg_head = nn.Sequential(_mlp1d([c, c]), nn.Dropout(0.5), nn.Conv1d(c, self.layout.size, 1))
+        self.cls_head = nn.Sequential(PointMLP([c, c]), nn.Dropout(0.5), nn.Linear(c, len(cfg.classes)))
+        self.reg_head = nn.Sequential(PointMLP([c, c]), nn.Dropout(0.5), nn.Linear(c, self.layout.size))
         last_cls = self.cls_head[-1]
         last_reg = self.reg_head[-1]
-        assert isinstance(last_cls, nn.Conv1d) and isinstance(last_reg, nn.Conv1d)
-        assert last_cls.bias is not None and last_reg.bias is not None
+        assert isinstance(last_cls, nn.Linear) and isinstance(last_reg, nn.Linear)
         nn.init.constant_(last_cls.bias, -math.log((1 - 0.01) / 0.01))
         nn.init.normal_(last_reg.weight, mean=0.0, std=0.001)
         nn.init.zeros_(last_reg.bias)
 
     def forward(self, points: torch.Tensor) -> dict[str, torch.Tensor]:
         feats = self.backbone(points)
-        return {
-            "features": feats,  # (B, C, N)
-            "cls": self.cls_head(feats).transpose(1, 2),  # (B, N, K)
-            "reg": self.reg_head(feats).transpose(1, 2),  # (B, N, 76)
-        }
+        return {"features": feats, "cls": self.cls_head(feats), "reg": self.reg_head(feats)}  # (B, N, C / K / 76)
 
 
 class RCNNNet(nn.Module):
     """Refinement of pooled, canonical RoI points: (R, P, 3 + extra) canonical xyz and point extras
-    (confidence, seg mask, depth) plus (R, C_rpn, P) RPN features -> cls (R, K), reg (R, 46)."""
+    (confidence, seg mask, depth) plus (R, P, C_rpn) RPN features -> cls (R, K), reg (R, 46)."""
 
     def __init__(self, cfg: DetectorNetConfig, rpn_channels: int) -> None:
         super().__init__()
@@ -168,8 +170,8 @@ class RCNNNet(nn.Module):
         self.layout = BinLayout(cfg.rcnn_loc_scope, cfg.rcnn_loc_bin_size, cfg.rcnn_num_head_bin, fine_heading=True)
         self.extra_channels = cfg.in_channels + 2  # [confidence], seg mask, depth
         c128 = _w(128, w)
-        self.xyz_up = _mlp1d([3 + self.extra_channels, c128, c128], bn=False)
-        self.merge = _mlp1d([c128 + rpn_channels, c128], bn=False)
+        self.xyz_up = PointMLP([3 + self.extra_channels, c128, c128], bn=False)
+        self.merge = PointMLP([c128 + rpn_channels, c128], bn=False)
         n1, n2 = cfg.rcnn_npoints
         r1, r2 = cfg.rcnn_radii
         ns = cfg.rcnn_nsample
@@ -178,12 +180,10 @@ class RCNNNet(nn.Module):
         self.sa3 = SetAbstractionMSG(None, [], [], _w(256, w), [[_w(256, w), _w(256, w), _w(512, w)]], bn=False)
         c = _w(512, w)
         f = _w(256, w)
-        self.cls_head = nn.Sequential(nn.Linear(c, f), nn.ReLU(True), nn.Linear(f, f), nn.ReLU(True),
-                                      nn.Linear(f, len(cfg.classes)))  # fmt: skip
-        self.reg_head = nn.Sequential(nn.Linear(c, f), nn.ReLU(True), nn.Linear(f, f), nn.ReLU(True),
-                                      nn.Linear(f, self.layout.size))  # fmt: skip
+        self.cls_head = nn.Sequential(PointMLP([c, f, f], bn=False), nn.Linear(f, len(cfg.classes)))
+        self.reg_head = nn.Sequential(PointMLP([c, f, f], bn=False), nn.Linear(f, self.layout.size))
         for m in self.modules():
-            if isinstance(m, (nn.Conv1d, nn.Conv2d, nn.Linear)):
+            if isinstance(m, nn.Linear):
                 nn.init.xavier_normal_(m.weight)
                 if m.bias is not None:
                     nn.init.zeros_(m.bias)
@@ -192,12 +192,11 @@ class RCNNNet(nn.Module):
         nn.init.normal_(last.weight, mean=0.0, std=0.001)
 
     def forward(self, pts: torch.Tensor, rpn_feats: torch.Tensor) -> dict[str, torch.Tensor]:
-        """``pts`` (R, P, 3 + extra) canonical xyz + extras; ``rpn_feats`` (R, C, P)."""
+        """``pts`` (R, P, 3 + extra) canonical xyz + extras; ``rpn_feats`` (R, P, C)."""
         xyz = pts[..., :3].contiguous()
-        up = self.xyz_up(pts.transpose(1, 2).contiguous())
-        f = self.merge(torch.cat([up, rpn_feats], dim=1))
+        f = self.merge(torch.cat([self.xyz_up(pts), rpn_feats], dim=2))
         x, f = self.sa1(xyz, f)
         x, f = self.sa2(x, f)
-        x = torch.cat([x.transpose(1, 2), f], dim=1)  # global level: xyz + features, no centring
-        g = self.sa3.mlps[0](x[:, :, None, :]).max(dim=3).values.squeeze(2)
+        _, g = self.sa3(x, f)
+        g = g[:, 0]
         return {"cls": self.cls_head(g), "reg": self.reg_head(g)}

@@ -227,6 +227,20 @@ def group_points(features: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     return torch.gather(features, 2, flat).reshape(b, c, s, k)
 
 
+def group_last(features: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Channel-last grouping: (B, N, C) features, (B, ...) indices -> (B, ..., C) (one index_select)."""
+    b, n, c = features.shape
+    offset = (torch.arange(b, device=idx.device) * n).reshape((b,) + (1,) * (idx.dim() - 1))
+    return features.reshape(b * n, c)[(idx + offset).reshape(-1)].reshape(*idx.shape, c)
+
+
+def interpolate_last(known_features: torch.Tensor, dist: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Channel-last :func:`interpolate`: (B, m, C) features, (B, n, 3) distances and indices -> (B, n, C)."""
+    w = 1.0 / (dist + 1e-8)
+    w = (w / w.sum(dim=2, keepdim=True)).to(known_features.dtype)
+    return (group_last(known_features, idx) * w[..., None]).sum(2)
+
+
 def group_points_reference(features: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """Loop version of :func:`group_points`."""
     out = torch.zeros(features.shape[0], features.shape[1], idx.shape[1], idx.shape[2], dtype=features.dtype)

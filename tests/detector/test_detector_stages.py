@@ -1,0 +1,132 @@
+"""The detector stages on a hand-made frames store with whole-scan LiDAR clouds (tiny profile, seconds)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from pipeline.detector.data import DetectorInputError
+from pipeline.detector.lidar_clouds import write_lidar_clouds
+from pipeline.kitti.labels import Labels, labels_to_columns
+from pipeline.store import DETECTIONS, FRAMES, StoreReader, StoreWriter
+from pipeline.train.errors import CheckpointError
+from stages import detect, evaluate, train_detector
+from stages.compose_params import compose
+
+ROOT = Path(__file__).resolve().parents[2]
+H, W = 375, 1242
+
+
+def _car_points(rng: np.random.Generator, box: np.ndarray, n: int = 150) -> np.ndarray:
+    h, w, l, x, y, z, ry = box
+    a = rng.uniform(-l / 2, l / 2, n)
+    b = rng.uniform(-w / 2, w / 2, n)
+    dy = rng.uniform(-h, 0, n)
+    c, s = np.cos(ry), np.sin(ry)
+    return np.column_stack([x + a * c + b * s, y + dy, z - a * s + b * c, np.full(n, 0.3)])
+
+
+def _frame(rng: np.random.Generator, calib: Any) -> dict[str, Any]:
+    n_cars = int(rng.integers(1, 3))
+    boxes = np.array([[1.5, 1.6, 3.9, rng.uniform(-6, 6), 1.65, rng.uniform(8, 30), rng.uniform(-3, 3)]
+                      for _ in range(n_cars)])  # fmt: skip
+    ground = np.column_stack([rng.uniform(-20, 20, 1500), np.full(1500, 1.65), rng.uniform(3, 50, 1500),
+                              np.full(1500, 0.2)])  # fmt: skip
+    pts = np.concatenate([ground] + [_car_points(rng, b) for b in boxes]).astype(np.float32)
+    labels = Labels(type=["Car"] * n_cars, truncated=np.zeros(n_cars), occluded=np.zeros(n_cars),
+                    alpha=np.zeros(n_cars), bbox=np.tile([[500, 150, 600, 250]], (n_cars, 1)),
+                    dimensions=boxes[:, :3], location=boxes[:, 3:6], rotation_y=boxes[:, 6])  # fmt: skip
+    img = np.zeros((H, W, 3), np.uint8)
+    return {"left": img, "right": img, "calib": calib.as_array(), "lidar": {"values": pts},
+            "labels": labels_to_columns(labels), "plane": np.array([0.0, -1.0, 0.0, 1.65])}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from pipeline.geometry.calibration import Calibration
+    from pipeline.kitti.calib import parse_calib
+    from tests.conftest import KITTI_CALIB_000000
+
+    calib = parse_calib(KITTI_CALIB_000000, "000000.txt")
+    assert isinstance(calib, Calibration)
+    root = tmp_path_factory.mktemp("det")
+    rng = np.random.default_rng(0)
+    with StoreWriter(root / "frames.zarr", FRAMES, producer="test", attrs={"classes": []}) as w:
+        for split, n in (("train", 4), ("val", 2)):
+            ids = [f"{split[0]}{i:05d}" for i in range(n)]
+            sw = w.split(split, ids, map_shape=(H, W))
+            for i in range(n):
+                sw.write(i, **_frame(rng, calib))
+    (root / "clouds").mkdir()
+    write_lidar_clouds(root / "frames.zarr", root / "clouds" / "car.zarr", ["Car"])
+    params = yaml.safe_load(compose(["profile=tiny"], conf_dir=ROOT / "conf"))
+    params["paths"].update(frames=str(root / "frames.zarr"), clouds_dir=str(root / "clouds"),
+                           detector_models=str(root / "models"), detections_dir=str(root / "det"), detection_results=str(root / "results"),
+                           checkpoints_dir=str(root / "ckpt"), logs_dir=str(root / "logs"),
+                           metrics_dir=str(root / "metrics"), plots_dir=str(root / "plots"))  # fmt: skip
+    params["profile"]["stereo_groups"] = ["car"]
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    return root
+
+
+def _params(root: Path) -> dict[str, Any]:
+    return yaml.safe_load((root / "params.yaml").read_text())
+
+
+def test_train_detect_evaluate(workdir: Path) -> None:
+    params = _params(workdir)
+    train_detector.train("car", params)
+    assert (workdir / "models" / "car.pt").is_file()
+    assert not (workdir / "ckpt" / "detector_car").exists()
+    detect.detect("car", params)
+    store = StoreReader(workdir / "det" / "car.zarr", DETECTIONS)
+    assert store.splits == ["val"] and store.attrs["classes"] == ["Car"]
+    files = sorted((workdir / "det" / "car_txt" / "val").glob("*.txt"))
+    assert [f.stem for f in files] == ["v00000", "v00001"]
+    for f in files:  # KITTI result lines: 16 fields
+        assert all(len(line.split()) == 16 for line in f.read_text().splitlines())
+    # deterministic: a second run writes the same detections
+    first = [f.read_text() for f in files]
+    detect.detect("car", params)
+    assert [f.read_text() for f in files] == first
+    metrics = evaluate.run(params)
+    saved = json.loads((workdir / "metrics" / "detection.json").read_text())
+    assert (
+        saved["classes"] == ["Car"] and "n_valid_gt" in saved and "scaled by data.synth.scale" in saved["height_rule"]
+    )
+    assert saved["min_height"] == [40 * 0.5, 25 * 0.5, 25 * 0.5]
+    assert metrics["headline"]["Car"].keys() >= {"3d_R40_loose_moderate", "bev_R11_strict_moderate"}
+    assert (workdir / "plots" / "detection" / "pr_Car.json").is_file()
+    assert sorted(p.name for p in (workdir / "results" / "val").glob("*.txt")) == ["v00000.txt", "v00001.txt"]
+
+
+def test_confidence_model_refuses_clouds_without_confidence(workdir: Path) -> None:
+    params = _params(workdir)
+    model = workdir / "models" / "car.pt"
+    if not model.exists():
+        pytest.skip("needs the trained model of test_train_detect_evaluate")
+    from pipeline.detector.model import load_detector, save_detector
+
+    m, meta = load_detector(model)
+    meta["channel"] = "confidence"  # as if trained on stereo clouds
+    save_detector(model, m, {k: v for k, v in meta.items() if k not in ("kind", "config")})
+    with pytest.raises(DetectorInputError, match="trained with the 4th point channel"):
+        detect.detect("car", params)
+
+
+def test_a_checkpoint_of_another_model_is_refused(workdir: Path, tmp_path: Path) -> None:
+    import torch
+
+    from pipeline.train.checkpoint import save_model
+
+    other = tmp_path / "other.pt"
+    save_model(other, torch.nn.Linear(2, 2), {"kind": "stereo"})
+    from pipeline.detector.model import load_detector
+
+    with pytest.raises(CheckpointError, match="not a PointRCNN"):
+        load_detector(other)
