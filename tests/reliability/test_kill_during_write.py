@@ -1,0 +1,70 @@
+"""SIGKILL a store-writing stage mid-write: its declared output is absent or the previous complete store,
+and a re-run completes (cleaning the killed writer's temporary). Real stages on a tiny synthetic world."""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from pipeline.store import DEPTH_GT, FRAMES, MASKS, StoreReader, StoreSchema
+from stages import synthesize
+from stages.compose_params import compose
+from tests.reliability.killing import fingerprint, kill_mid_write, temporaries
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ["profile=tiny", "data.synth.n_train=2", "data.synth.n_val=1", "data.synth.scale=0.25"]
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("killworld")
+    params: dict[str, Any] = yaml.safe_load(compose(TINY, conf_dir=ROOT / "conf"))
+    params["paths"].update(synthetic_root=str(root / "raw"), frames=str(root / "frames.zarr"),
+                           depth_gt=str(root / "depth_gt.zarr"), masks_gt=str(root / "masks_gt.zarr"), metrics_dir=str(root / "metrics"))  # fmt: skip
+    params["data"]["root"] = str(root / "raw")
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    synthesize.main(["--params", str(root / "params.yaml")])
+    return root
+
+
+def check_kill_and_rerun(module: str, params: Path, out: Path, schema: StoreSchema) -> None:
+    """Kill ``module`` twice mid-write -- without and with a previous store -- and re-run it in-process."""
+    def rerun() -> None:
+        importlib.import_module(module).main(["--params", str(params)])
+        assert StoreReader(out, schema).splits == ["train", "val"]
+        assert temporaries(out) == [], "the re-run left (or did not clean) a temporary store"
+
+    assert not out.exists()
+    pid = kill_mid_write(module, params, out)
+    assert not out.exists(), "a killed first run left something at the declared path"
+    assert temporaries(out) == [out.parent / f".{out.name}.tmp-{pid}"]
+    rerun()
+    before = fingerprint(out)
+    kill_mid_write(module, params, out)
+    assert fingerprint(out) == before, "a killed re-run changed the previous complete store"
+    rerun()
+
+
+def test_ingest_killed_mid_write(world: Path) -> None:
+    check_kill_and_rerun("stages.ingest", world / "params.yaml", world / "frames.zarr", FRAMES)
+
+
+def _upstream(world: Path, *modules: str) -> None:
+    for module, out in zip(("stages.ingest", "stages.depth_gt"), ("frames.zarr", "depth_gt.zarr"), strict=True):
+        if module in modules and not (world / out).exists():  # when a test runs alone
+            importlib.import_module(module).main(["--params", str(world / "params.yaml")])
+
+
+def test_depth_gt_killed_mid_write(world: Path) -> None:
+    _upstream(world, "stages.ingest")
+    check_kill_and_rerun("stages.depth_gt", world / "params.yaml", world / "depth_gt.zarr", DEPTH_GT)
+    assert (world / "metrics" / "depth_gt.json").is_file()
+
+
+def test_mask_gt_killed_mid_write(world: Path) -> None:
+    _upstream(world, "stages.ingest", "stages.depth_gt")
+    check_kill_and_rerun("stages.mask_gt", world / "params.yaml", world / "masks_gt.zarr", MASKS)
