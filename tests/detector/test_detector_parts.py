@@ -178,3 +178,25 @@ def test_config_rejects_bad_values() -> None:
         DetectorNetConfig(classes=("Truck",))
     with pytest.raises(ValueError, match="sa_npoints"):
         DetectorNetConfig(num_points=1000)
+
+
+def test_use_confidence_switches_the_input_channel() -> None:
+    from pipeline.detector.data import prepare_input
+    from pipeline.detector.network import RPN
+
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(-5, 5, 300), rng.uniform(0, 2, 300), rng.uniform(5, 30, 300),
+                           rng.random(300)]).astype(np.float32)  # fmt: skip
+    small = dict(num_points=128, width=0.125, sa_npoints=(64, 32, 16, 8))
+    for use in (True, False):
+        raw, inp = prepare_input(pts, 128, use, np.random.default_rng(1))
+        assert raw.shape == (128, 4) and inp.shape == (128, 4 if use else 3)
+        if use:
+            assert np.allclose(inp[:, 3], raw[:, 3] - 0.5)
+        rpn = RPN(DetectorNetConfig(use_confidence=use, **small)).eval()  # type: ignore[arg-type]
+        with torch.no_grad():
+            out = rpn(torch.from_numpy(inp[None]))
+        assert out["cls"].shape == (1, 128, 1) and out["reg"].shape == (1, 128, 76)
+        with pytest.raises(RuntimeError):  # the other channel count does not fit the first layer
+            other = np.column_stack([raw[:, :3], raw[:, 3]]) if not use else raw[:, :3]
+            rpn(torch.from_numpy(np.ascontiguousarray(other, np.float32)[None]))

@@ -57,6 +57,18 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
     assert "spearman" in metrics["confidence"]
     assert (data / "plots/stereo/confidence_car.csv").read_text().startswith("confidence_lo,")
     assert (data / "logs/stereo_car/metrics.json").is_file()
+    # detector (tiny profile): model, detections, KITTI result files merged over groups, detection metrics
+    assert (data / "models/detector/car.pt").is_file() and (data / "logs/detector_car_rcnn/metrics.json").is_file()
+    assert (data / "derived/detections/car.zarr/zarr.json").is_file()
+    for results in ("derived/detections/car_txt/val", "derived/kitti_results/val"):
+        assert sorted(p.stem for p in (data / results).glob("*.txt")) == ["000004", "000005"], results
+    det = json.loads((data / "metrics/detection.json").read_text())
+    assert det["classes"] == ["Car"] and det["n_frames"] == 2 and det["min_height"] == [10.0, 6.25, 6.25]
+    assert "scaled by data.synth.scale=0.25" in det["height_rule"]
+    assert set(det["n_valid_gt"]["Car"]) == {"easy", "moderate", "hard"}
+    assert 0 <= det["ap"]["Car"]["loose"]["3d"]["R40"]["moderate"] <= 100
+    assert det["seconds_per_frame"]["car_val"] > 0
+    assert (data / "plots/detection/pr_Car.json").is_file()
 
 
 def test_second_repro_runs_nothing(project: Path) -> None:
