@@ -114,3 +114,15 @@ def test_empty_val_split_is_a_clear_error(project: Path, tmp_path: Path, monkeyp
     ingest.main(["--params", "params.yaml"])
     with pytest.raises(ValueError, match="val split is missing or has no frames"):
         infer_stage.main(["--params", "params.yaml"])
+
+
+def test_train_stage_logs_dense_val_metrics_and_epoch_lines(in_project: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from stages import train_stereo
+
+    train_stereo.main(["--group", "car", "--params", "params.yaml"])
+    err = capsys.readouterr().err
+    assert "epoch 1/1  step 1/1" in err and "val_dense/epe" in err and "left ~" in err
+    logged = json.loads((in_project / "data/logs/stereo_car/metrics.json").read_text())
+    assert "val" not in logged and {"epe", "d1", "epe_fg", "level0_epe"} <= set(logged["val_dense"])
+    assert (in_project / "data/models/stereo/car.pt").is_file()
+    assert not (in_project / "data/checkpoints/stereo_car").exists()
