@@ -425,8 +425,20 @@ class SplitReader:
 
     def _small(self, key: str) -> np.ndarray:
         if key not in self._cache:
-            self._cache[key] = np.asarray(self.array(key)[...])
+            self._cache[key] = self._read(key, ...)
         return self._cache[key]
+
+    def _read(self, key: str, selection: Any, index: int | None = None) -> np.ndarray:
+        """``array(key)[selection]``; a damaged chunk (truncated, bad checksum) is a StoreError naming the
+        store, split, array and frame instead of a bare codec error."""
+        try:
+            return np.asarray(self.array(key)[selection])
+        except StoreError:
+            raise
+        except Exception as exc:  # zarr and its codecs raise several types for damaged chunks
+            frame = f" (frame {self.frame_ids[index]})" if index is not None and index < len(self.frame_ids) else ""
+            raise StoreError(f"{self.path}: split {self.split!r}, array {key!r}{frame} cannot be read, the store is "
+                             f"damaged (re-run the stage that wrote it): {type(exc).__name__}: {exc}") from exc  # fmt: skip
 
     def image_shape(self, index: int) -> tuple[int, int]:
         h, w = self._small("image_shape")[index]
@@ -436,7 +448,7 @@ class SplitReader:
         """Frame ``index`` of map ``name`` cropped to its true (H, W[, C])."""
         self._expect(name, "map")
         h, w = self.image_shape(index)
-        return np.asarray(self.array(name)[index, :h, :w])
+        return self._read(name, (index, slice(0, h), slice(0, w)), index)
 
     def frame(self, name: str, index: int) -> np.ndarray:
         """Frame ``index`` of per-frame record ``name``."""
@@ -453,7 +465,7 @@ class SplitReader:
         spec = self._expect(name, "ragged")
         col = column or spec.columns[0].name
         off = self._small(f"{name}/offsets")
-        return np.asarray(self.array(f"{name}/{col}")[int(off[index]) : int(off[index + 1])])
+        return self._read(f"{name}/{col}", slice(int(off[index]), int(off[index + 1])), index)
 
     def offsets(self, name: str) -> np.ndarray:
         self._expect(name, "ragged")
