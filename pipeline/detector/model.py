@@ -161,11 +161,13 @@ class RCNNPhase(nn.Module):
             feats_l.append(f)
             empty_l.append(empty)
             info.append({**s, "rois_t": rois})
+        if sum(len(p) for p in pts_l) == 0:  # no proposal and no GT box in the whole batch
+            return {"pred": None, "empty": torch.zeros(0, dtype=torch.bool), "info": info}
         pred = self.rcnn(torch.cat(pts_l), torch.cat(feats_l))
         return {"pred": pred, "empty": torch.cat(empty_l), "info": info}
 
 
-def rcnn_loss(phase: nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+def rcnn_loss(phase: nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor | float]:
     """BCE on the RoI class scores (labels 1 / 0, ignored -1 and empty RoIs) plus the bin-based
     refinement loss of RoIs with IoU above the regression threshold (canonical targets)."""
     bare = phase.module if isinstance(phase, nn.parallel.DistributedDataParallel) else phase
@@ -174,6 +176,10 @@ def rcnn_loss(phase: nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor
     pred, empty, info = res["pred"], res["empty"], res["info"]
     cfg = bare.rpn.cfg
     lay = rcnn_layout(cfg)
+    if pred is None:  # nothing to learn from in this batch: a zero loss that keeps the graph whole
+        zero = sum((p.sum() * 0 for p in bare.rcnn.parameters()), torch.zeros(()))
+        return {"total": zero, "rcnn_cls": zero, "rcnn_loc": zero, "rcnn_angle": zero, "rcnn_size": zero,
+                "rcnn_fg": 0.0}  # fmt: skip
     label = torch.from_numpy(np.concatenate([i["cls_label"] for i in info])).float()
     gt_cls = torch.from_numpy(np.concatenate([i["gt_class"] for i in info])).long()
     target = torch.zeros_like(pred["cls"])

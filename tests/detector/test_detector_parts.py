@@ -200,3 +200,39 @@ def test_use_confidence_switches_the_input_channel() -> None:
         with pytest.raises(RuntimeError):  # the other channel count does not fit the first layer
             other = np.column_stack([raw[:, :3], raw[:, 3]]) if not use else raw[:, :3]
             rpn(torch.from_numpy(np.ascontiguousarray(other, np.float32)[None]))
+
+
+def test_rpn_and_rcnn_losses_and_detection_on_a_tiny_net() -> None:
+    from pipeline.detector.config import DetectConfig, ProposalConfig, TargetConfig
+    from pipeline.detector.data import prepare_input
+    from pipeline.detector.model import PointRCNN, RCNNPhase, collate, detect_batch, rcnn_loss, rpn_loss
+
+    torch.manual_seed(0)
+    cfg = DetectorNetConfig(num_points=256, width=0.125, sa_npoints=(128, 64, 32, 8), roi_points=32,
+                            rcnn_npoints=(8, 4), rcnn_nsample=8)  # fmt: skip
+    model = PointRCNN(cfg)
+    rng = np.random.default_rng(0)
+    box = np.array([[1.5, 1.6, 3.9, 1.0, 1.6, 12.0, 0.2]])
+    pts = np.column_stack([rng.uniform(-4, 4, 600), rng.uniform(0, 1.6, 600), rng.uniform(8, 16, 600),
+                           rng.random(600)]).astype(np.float32)  # fmt: skip
+    samples = []
+    for boxes in (box, np.zeros((0, 7))):
+        raw, inp = prepare_input(pts, 256, True, rng)
+        samples.append({"input": inp, "raw": raw, "boxes": boxes, "box_class": np.zeros(len(boxes), np.int64)})
+    batch = collate(samples)
+    losses = rpn_loss(model.rpn, batch, cfg, TargetConfig())
+    assert torch.isfinite(losses["total"]) and float(losses["rpn_loc"]) > 0
+    losses["total"].backward()
+    phase = RCNNPhase(model.rpn, model.rcnn, ProposalConfig(pre_nms=200, post_nms=16), TargetConfig(rois_per_frame=8))
+    phase.train()
+    assert not phase.rpn.training  # the RPN stays fixed in eval mode
+    out = rcnn_loss(phase, batch)
+    assert isinstance(out["total"], torch.Tensor) and torch.isfinite(out["total"])
+    # no proposal and no GT box in the batch: a zero loss, no crash
+    empty = RCNNPhase(model.rpn, model.rcnn, ProposalConfig(split_depth=0.0, max_depth=0.0), TargetConfig())
+    none = rcnn_loss(empty.train(), collate([samples[1]]))
+    assert float(none["total"]) == 0.0
+    model.eval()
+    res = detect_batch(model.rpn, model.rcnn, batch["points"], batch["raw"], DetectConfig(score_threshold=0.0))
+    assert len(res) == 2 and all(r["boxes"].shape[1] == 7 and len(r["score"]) == len(r["boxes"]) for r in res)
+    assert all(np.all(np.diff(r["score"]) <= 0) for r in res)  # best first
