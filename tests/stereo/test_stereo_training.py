@@ -97,3 +97,33 @@ def test_epoch_lines_reach_a_log_file() -> None:
     line = log.getvalue().strip()
     assert line.startswith("epoch 1/2  step 2/4  loss 3.0000  val_dense/epe 1.500 px  val_dense/epe_fg 2.500 px")
     assert "left ~" in line and line.endswith("level EPE 9.00/3.00")
+
+
+def test_per_step_schedule_resumes_exactly(tmp_path: Path) -> None:
+    data = [{"x": torch.full((1,), float(i)), "y": torch.full((1,), 2.0 * i + 1)} for i in range(6)]
+
+    def loss_fn(m: torch.nn.Module, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return {"total": ((m(batch["x"]) - batch["y"]) ** 2).mean()}
+
+    schedule = TrainSchedule(epochs=3, batch_size=2, lr=0.05, warmup_steps=3, lr_schedule="cosine",
+                             checkpoint_every=1, seed=1)  # fmt: skip
+
+    def fresh() -> torch.nn.Module:
+        torch.manual_seed(0)
+        return torch.nn.Linear(1, 1)
+
+    whole = fit(fresh(), data, loss_fn, schedule, tmp_path / "a", resume=False).model
+
+    class Killed(Exception):
+        pass
+
+    def kill_at_4(info: StepInfo) -> None:
+        if info.step == 4:
+            raise Killed
+
+    with pytest.raises(Killed):
+        fit(fresh(), data, loss_fn, schedule, tmp_path / "b", on_step=kill_at_4)
+    resumed = fit(fresh(), data, loss_fn, schedule, tmp_path / "b")
+    assert resumed.resumed_from_step == 4
+    for a, b in zip(whole.parameters(), resumed.model.parameters(), strict=True):
+        assert torch.equal(a, b)
