@@ -382,7 +382,10 @@ stages:
         - stages/detector_common.py
       params:
         - seed
-        - detector
+        - detector.far_depth
+        - detector.test_proposals
+        - detector.score_threshold
+        - detector.final_nms
         - profile.detector.threads
         - class_groups.${item}
       outs:

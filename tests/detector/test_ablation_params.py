@@ -48,10 +48,10 @@ def test_every_pair_of_ablation_rows_differs_in_some_stage_params() -> None:
         assert differing, f"ablation rows {a} and {b} run identical stage params"
 
 
-def test_confidence_row_changes_only_the_detector_stages() -> None:
+def test_confidence_row_changes_only_the_detector_training() -> None:
     none = yaml.safe_load(compose(["ablation=none"], conf_dir=ROOT / "conf"))
     row = yaml.safe_load(compose(["ablation=split_depth_pc"], conf_dir=ROOT / "conf"))
     assert none["detector"]["use_confidence"] is True and row["detector"]["use_confidence"] is False
     stages = _stage_params(none)
     differing = {s.split("@")[0] for s, keys in stages.items() if any(_get(none, k) != _get(row, k) for k in keys)}
-    assert differing == {"train_detector", "detect"}
+    assert differing == {"train_detector"}  # detect follows through the model file

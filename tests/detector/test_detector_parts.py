@@ -221,7 +221,7 @@ def test_rpn_and_rcnn_losses_and_detection_on_a_tiny_net() -> None:
         samples.append({"input": inp, "raw": raw, "boxes": boxes, "box_class": np.zeros(len(boxes), np.int64)})
     batch = collate(samples)
     losses = rpn_loss(model.rpn, batch, cfg, TargetConfig())
-    assert torch.isfinite(losses["total"]) and float(losses["rpn_loc"]) > 0
+    assert torch.isfinite(losses["total"]) and float(losses["rpn_loc"].detach()) > 0
     losses["total"].backward()
     phase = RCNNPhase(model.rpn, model.rcnn, ProposalConfig(pre_nms=200, post_nms=16), TargetConfig(rois_per_frame=8))
     phase.train()
