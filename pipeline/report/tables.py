@@ -1,0 +1,213 @@
+"""The paper's tables (II-V) from experiments' metrics, with pandas: one row per set of params, mean and
+spread over the seeds of that row, and the experiments and params behind every row.
+
+AP columns (percent) read ``detection.json`` of stage evaluate (:func:`pipeline.eval.kitti.evaluate`'s
+``ap[class][strict|loose][bbox|bev|3d|aos][R11|R40][easy|moderate|hard]``): for cars 0.7 IoU is the
+``strict`` setting and 0.5 the ``loose`` one; for pedestrians and cyclists the paper's 0.5 is ``strict``.
+Depth columns read ``stereo.json`` of stage infer_stereo (``absrel.fg``, ``silog.fg``: every foreground
+pixel with ground truth). A missing metrics file or key leaves the cell empty; a table with no value at
+all is skipped, saying why.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline.report import paper
+from pipeline.report.experiments import Experiment, flatten, row_params
+
+DIFFS = ("easy", "moderate", "hard")
+Extract = Callable[[Experiment], dict[str, float | None]]
+
+
+def _get(tree: Any, *keys: str) -> float | None:
+    for key in keys:
+        if not isinstance(tree, Mapping) or key not in tree:
+            return None
+        tree = tree[key]
+    return float(tree) if isinstance(tree, (int, float)) and not isinstance(tree, bool) else None
+
+
+def ap(exp: Experiment, cls: str, setting: str, metric: str, recall: str, diff: str) -> float | None:
+    """One AP (percent) of the experiment's detection.json, or None when absent."""
+    return _get(exp.metric_file("detection.json"), "ap", cls, setting, metric, recall, diff)
+
+
+def n_valid_gt(exp: Experiment, cls: str, diff: str = "moderate") -> float | None:
+    return _get(exp.metric_file("detection.json"), "n_valid_gt", cls, diff)
+
+
+def _table_ii(exp: Experiment) -> dict[str, float | None]:
+    out: dict[str, float | None] = {}
+    for iou, setting in (("0.7", "strict"), ("0.5", "loose")):
+        for metric, name in (("3d", "AP3D"), ("bev", "APBEV")):
+            for d in DIFFS:
+                out[f"{name}@{iou} {d}"] = ap(exp, "Car", setting, metric, "R11", d)
+    out["Car GT moderate"] = n_valid_gt(exp, "Car")
+    return out
+
+
+def _table_iii(exp: Experiment) -> dict[str, float | None]:
+    out: dict[str, float | None] = {}
+    for cls in ("Pedestrian", "Cyclist"):
+        for metric, name in (("3d", "AP3D"), ("bev", "APBEV")):
+            for d in DIFFS:
+                out[f"{cls} {name} {d}"] = ap(exp, cls, "strict", metric, "R40", d)
+        out[f"{cls} GT moderate"] = n_valid_gt(exp, cls)
+    return out
+
+
+def _depth_and_car_moderate(exp: Experiment) -> dict[str, float | None]:
+    stereo = exp.metric_file("stereo.json")
+    return {"fg absRel": _get(stereo, "absrel", "fg"), "fg SILog": _get(stereo, "silog", "fg"),
+            **_car_moderate(exp)}  # fmt: skip
+
+
+def _car_moderate(exp: Experiment) -> dict[str, float | None]:
+    return {"AP3D@0.7 moderate": ap(exp, "Car", "strict", "3d", "R11", "moderate"),
+            "APBEV@0.7 moderate": ap(exp, "Car", "strict", "bev", "R11", "moderate")}  # fmt: skip
+
+
+ABLATION_ROWS = {(False, False, False): "HD3 baseline", (True, False, False): "+ split depth",
+                 (True, True, False): "+ L_pc", (True, True, True): "+ confidence (CG-Stereo)"}  # fmt: skip
+
+
+def ablation_label(exp: Experiment) -> str:
+    """Table IV's row of ``exp`` from its params: split decoders, L_pc weight > 0, confidence channel."""
+    flags = (bool(exp.param("stereo.model.split")), float(exp.param("stereo.loss.alpha") or 0) > 0,
+             bool(exp.param("detector.use_confidence")))  # fmt: skip
+    return ABLATION_ROWS.get(flags, "split {} / L_pc {} / confidence {}".format(*("yes" if f else "no" for f in flags)))
+
+
+def masks_label(exp: Experiment) -> str:
+    name = exp.param("masks.name")
+    return {"learned": "estimated masks (learned)", "labels": "labelled masks (oracle)",
+            "external": "external masks"}.get(str(name), f"masks {name}")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """A table: its columns, how to read them from one experiment, the row label and the paper's rows."""
+
+    key: str
+    title: str
+    columns: tuple[str, ...]
+    extract: Extract
+    label: Callable[[Experiment], str] | None = None
+    paper: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    note: str = ""
+
+
+def _cols(extract: Extract) -> tuple[str, ...]:
+    return tuple(extract(Experiment("", "", {}, {})))
+
+
+TABLES = (
+    TableSpec("table_ii", "Table II: car AP3D / APBEV (R11), val", _cols(_table_ii), _table_ii, paper=paper.TABLE_II,
+              note="0.7 IoU = strict, 0.5 IoU = loose (bev, 3d); GT moderate = valid moderate cars evaluated"),
+    TableSpec("table_iii", "Table III layout: pedestrian and cyclist AP3D / APBEV (R40, 0.5 IoU), val",
+              _cols(_table_iii), _table_iii, paper=paper.TABLE_III,
+              note="the paper's numbers are KITTI test-server results; ours are on val"),
+    TableSpec("table_iv", "Table IV: ablation, foreground depth and car moderate AP at 0.7 IoU (R11), val",
+              _cols(_depth_and_car_moderate), _depth_and_car_moderate, ablation_label, paper.TABLE_IV,
+              note="rows from params: stereo.model.split, stereo.loss.alpha > 0 (L_pc), detector.use_confidence; "
+                   "absRel / SILog over every foreground pixel with LiDAR ground truth"),
+    TableSpec("table_v", "Table V: estimated vs labelled masks, car moderate AP at 0.7 IoU (R11), val",
+              _cols(_car_moderate), _car_moderate, masks_label, paper.TABLE_V, note="rows from params: masks.name"),
+)  # fmt: skip
+
+
+@dataclass
+class BuiltTable:
+    """``frame``: one row per table row (ours, then the paper's), per column its mean and ``<col> sd``,
+    ``n seeds``, ``seeds``, ``experiments`` and ``params`` (the params in which the rows differ)."""
+
+    spec: TableSpec
+    frame: pd.DataFrame
+    markdown: str
+    skipped: str | None = None
+
+
+def paper_setting(exps: Sequence[Experiment]) -> bool:
+    """True when every experiment ran on KITTI with the paper profile (then the paper's numbers compare)."""
+    return bool(exps) and all(e.param("data.name") == "kitti" and e.param("profile.name") == "paper" for e in exps)
+
+
+def _fmt(mean: float, sd: float, n: int, column: str) -> str:
+    if np.isnan(mean):
+        return "-"
+    digits = 0 if "GT" in column else (3 if abs(mean) < 1 else 2)
+    text = f"{mean:.{digits}f}"
+    if n > 1 and not np.isnan(sd):
+        text += f" ± {sd:.{digits}f}"
+    return text
+
+
+def build_table(spec: TableSpec, exps: Sequence[Experiment]) -> BuiltTable:
+    """Aggregate ``exps`` into ``spec``'s rows: seeds of the same params pooled (mean, sample sd)."""
+    values = [(e, spec.extract(e)) for e in exps]
+    values = [(e, v) for e, v in values if any(x is not None for x in v.values())]
+    if not values:
+        return BuiltTable(spec, pd.DataFrame(), "", skipped=f"no experiment has the metrics of {spec.key}")
+    groups: dict[tuple[tuple[str, Any], ...], list[tuple[Experiment, dict[str, float | None]]]] = {}
+    for e, v in values:
+        groups.setdefault(row_params(e), []).append((e, v))
+    keys = list(groups)
+    differing = sorted({k for k, _ in set().union(*map(set, keys))} - {k for k, _ in set.intersection(*map(set, keys))})
+    rows = []
+    for key in keys:
+        members = groups[key]
+        flat = dict(key)
+        params = ", ".join(f"{k}={flat.get(k)}" for k in differing) or "-"
+        label = spec.label(members[0][0]) if spec.label else (params if differing else "default")
+        row: dict[str, Any] = {"row": label, "source": "ours"}
+        for c in spec.columns:
+            xs = np.array([v[c] for _, v in members if v[c] is not None], dtype=float)
+            row[c] = float(xs.mean()) if len(xs) else np.nan
+            row[f"{c} sd"] = float(xs.std(ddof=1)) if len(xs) > 1 else np.nan
+        row.update({"n seeds": len(members), "seeds": " ".join(str(e.seed) for e, _ in members),
+                    "experiments": " ".join(e.name for e, _ in members), "params": params})  # fmt: skip
+        rows.append(row)
+    labels = [r["row"] for r in rows]
+    for r in rows:
+        if labels.count(r["row"]) > 1:
+            r["row"] = f"{r['row']} ({r['params']})"
+    if paper_setting([e for e, _ in values]):
+        for label, cells in spec.paper.items():
+            rows.append({"row": label, "source": "paper", **{c: cells.get(c, np.nan) for c in spec.columns},
+                         "n seeds": 0, "seeds": "", "experiments": "", "params": "the paper"})  # fmt: skip
+    frame = pd.DataFrame(rows).set_index("row")
+    return BuiltTable(spec, frame, _markdown(spec, frame, paper_setting([e for e, _ in values])))
+
+
+def _markdown(spec: TableSpec, frame: pd.DataFrame, with_paper: bool) -> str:
+    head = ["row", *spec.columns, "seeds", "experiments"]
+    lines = [f"### {spec.title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, r in frame.iterrows():
+        cells = [_fmt(float(r[c]), float(r.get(f"{c} sd", np.nan)), int(r["n seeds"]), c) for c in spec.columns]
+        lines.append("| " + " | ".join([str(label), *cells, str(r["seeds"]) or "-", str(r["experiments"]) or "-"]) + " |")
+    notes = [spec.note] if spec.note else []
+    notes.append("the paper's rows are shown: KITTI with the paper profile" if with_paper else
+                 "the paper's numbers are left out: the setting is not the paper's (KITTI, profile paper)")  # fmt: skip
+    if (frame["n seeds"] > 1).any():
+        notes.append("cells with several seeds: mean ± sample standard deviation")
+    return "\n".join([*lines, "", *(f"- {n}" for n in notes)]) + "\n"
+
+
+def build_tables(exps: Sequence[Experiment]) -> list[BuiltTable]:
+    """Every table of :data:`TABLES` for ``exps``."""
+    return [build_table(spec, exps) for spec in TABLES]
+
+
+def params_frame(exps: Sequence[Experiment]) -> pd.DataFrame:
+    """One row per experiment: its name, rev, seed and every param in which the experiments differ."""
+    flats = [flatten(e.params) for e in exps]
+    keys = sorted({k for f in flats for k in f})
+    differing = [k for k in keys if len({repr(f.get(k)) for f in flats}) > 1]
+    return pd.DataFrame([{"experiment": e.name, "rev": e.rev, "seed": e.seed, **{k: f.get(k) for k in differing}}
+                         for e, f in zip(exps, flats, strict=True)])  # fmt: skip

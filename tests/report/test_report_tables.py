@@ -1,0 +1,159 @@
+"""Report: paper-layout tables from hand-made metrics of several experiments and seeds (means and spreads
+by hand), the paper's rows only in the paper's setting, figures rendered to PNG, absent metrics skipped."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pytest
+import yaml
+
+from pipeline.report.experiments import Experiment, from_exp_show
+from pipeline.report.tables import TABLES, build_table
+from pipeline.report.write import write_report
+from stages import report as report_stage
+
+ROWS = {  # ablation row -> (stereo.model.split, stereo.loss.alpha, detector.use_confidence)
+    "hd3_baseline": (False, 0.0, False), "split_depth": (True, 0.0, False),
+    "split_depth_pc": (True, 0.1, False), "none": (True, 0.1, True),
+}  # fmt: skip
+
+
+def detection(base: float) -> dict[str, Any]:
+    """detection.json: AP = base + offsets that tell setting / metric / recall / difficulty apart."""
+    off = {"strict": 0.0, "loose": 20.0}, {"bbox": 0.0, "bev": 5.0, "3d": 0.0, "aos": 0.0}, {"R11": 0.0, "R40": 1.0}
+    diffs = {"easy": 2.0, "moderate": 0.0, "hard": -2.0}
+    ap = {c: {s: {m: {r: {d: base + ci + off[0][s] + off[1][m] + off[2][r] + dv for d, dv in diffs.items()}
+                      for r in off[2]} for m in off[1]} for s in off[0]}
+          for ci, c in enumerate(("Car", "Pedestrian", "Cyclist"))}  # fmt: skip
+    curves = {"Car": {"strict": {"3d": {"moderate": [1.0 - i / 40 for i in range(41)]}}}}
+    return {"ap": ap, "n_valid_gt": {c: {"moderate": 150} for c in ap}, "curves": curves}
+
+
+def stereo(absrel: float) -> dict[str, Any]:
+    bins = [{"confidence_lo": i / 20, "confidence_hi": (i + 1) / 20, "pixels": 10 * i, "error_q1": 1.0,
+             "error_median": 2.0 + i / 10, "error_q3": 4.0} for i in range(20)]  # fmt: skip
+    bins[0].update(pixels=0, error_q1=None, error_median=None, error_q3=None)
+    return {"absrel": {"fg": absrel}, "silog": {"fg": 2 * absrel}, "group": "car",
+            "groups": {"car": {"confidence": {"bins": bins}}}}  # fmt: skip
+
+
+def params(row: str, seed: int, data: str = "synthetic", profile: str = "cpu_small") -> dict[str, Any]:
+    split, alpha, conf = ROWS[row]
+    return {"seed": seed, "data": {"name": data}, "profile": {"name": profile}, "masks": {"name": "learned"},
+            "stereo": {"model": {"split": split}, "loss": {"alpha": alpha}}, "detector": {"use_confidence": conf}}
+
+
+def _rev(name: str, p: dict[str, Any], metrics: dict[str, Any]) -> dict[str, Any]:
+    """One entry shaped as DVC 3's `dvc exp show --json`."""
+    return {"rev": f"{abs(hash(name)):040x}"[:40], "name": name, "error": None, "experiments": None,
+            "data": {"params": {"params.yaml": {"data": p}},
+                     "metrics": {path: {"data": d} for path, d in metrics.items()}}}  # fmt: skip
+
+
+def exp_show(data: str = "synthetic", profile: str = "cpu_small") -> list[dict[str, Any]]:
+    base = {"none": 60.0, "split_depth_pc": 58.0, "split_depth": 55.0, "hd3_baseline": 50.0}
+    revs = []
+    for row, ap in base.items():
+        for seed in (0, 1):  # seed 1 is 2 AP points higher and 0.01 absRel lower
+            metrics = {"data/metrics/detection.json": detection(ap + 2 * seed),
+                       "data/metrics/stereo.json": stereo(0.05 + 0.01 * list(base).index(row) - 0.01 * seed)}
+            revs.append(_rev(f"{row}-s{seed}", params(row, seed, data, profile), metrics))
+    head = _rev("main", params("none", 0, data, profile),
+                {"data/metrics/detection.json": detection(60.0), "data/metrics/stereo.json": stereo(0.05)})
+    workspace = {**head, "rev": "workspace", "name": None}
+    head["experiments"] = [{"revs": [r], "name": r["name"], "executor": None} for r in revs]
+    return [workspace, head]
+
+
+def test_exp_show_is_parsed_and_an_unchanged_workspace_left_out() -> None:
+    exps = from_exp_show(exp_show())
+    assert [e.name for e in exps][:3] == ["main", "none-s0", "none-s1"] and len(exps) == 9
+    assert exps[2].seed == 1 and exps[2].metric_file("detection.json") is not None
+
+
+def _table(key: str) -> Any:
+    return next(t for t in TABLES if t.key == key)
+
+
+def test_ablation_rows_pool_seeds_with_mean_and_spread() -> None:
+    exps = [e for e in from_exp_show(exp_show()) if e.name != "main"]
+    frame = build_table(_table("table_iv"), exps).frame
+    assert list(frame.index) == ["+ confidence (CG-Stereo)", "+ L_pc", "+ split depth", "HD3 baseline"]
+    row = frame.loc["+ L_pc"]
+    # 58 and 60 (Car strict 3d R11 moderate = base + 0): mean 59, sample sd sqrt(2)
+    assert row["AP3D@0.7 moderate"] == pytest.approx(59.0) and row["AP3D@0.7 moderate sd"] == pytest.approx(math.sqrt(2))
+    assert row["APBEV@0.7 moderate"] == pytest.approx(64.0)  # bev: +5
+    assert row["fg absRel"] == pytest.approx(0.055) and row["n seeds"] == 2
+    assert row["experiments"] == "split_depth_pc-s0 split_depth_pc-s1" and row["seeds"] == "0 1"
+    assert "detector.use_confidence=False" in row["params"] and "seed" not in row["params"]
+    assert (frame["source"] == "ours").all()  # synthetic data: no paper rows
+    md = build_table(_table("table_iv"), exps).markdown
+    assert "| + L_pc | 0.055 ± 0.007 | 0.110 ± 0.014 | 59.00 ± 1.41 | 64.00 ± 1.41 | 0 1 |" in md
+    assert "left out: the setting is not the paper's" in md
+
+
+def test_table_ii_reads_strict_for_07_and_loose_for_05_at_r11() -> None:
+    exps = [Experiment("a", "r", params("none", 0), {"m/detection.json": detection(40.0)})]
+    row = build_table(_table("table_ii"), exps).frame.iloc[0]
+    assert row["AP3D@0.7 easy"] == 42.0 and row["AP3D@0.5 easy"] == 62.0 and row["APBEV@0.5 hard"] == 63.0
+    assert row["Car GT moderate"] == 150
+    iii = build_table(_table("table_iii"), exps).frame.iloc[0]
+    assert iii["Cyclist AP3D moderate"] == 40.0 + 2 + 1  # class offset 2, R40 +1
+
+
+def test_paper_rows_only_in_the_papers_setting() -> None:
+    exps = from_exp_show(exp_show("kitti", "paper"))
+    frame = build_table(_table("table_iv"), exps).frame
+    paper = frame[frame["source"] == "paper"]
+    assert paper.loc["HD3 baseline (paper)", "AP3D@0.7 moderate"] == 52.48
+    assert math.isnan(paper.loc["+ confidence (paper)", "fg absRel"])
+    t2 = build_table(_table("table_ii"), exps).frame
+    assert t2.loc["CG-Stereo (paper)", "APBEV@0.7 moderate"] == 68.69
+
+
+def test_write_report_tables_figures_and_skips(tmp_path: Path) -> None:
+    exps = from_exp_show(exp_show())
+    summary = write_report(exps, tmp_path / "report")
+    assert summary["tables"] == ["table_ii", "table_iii", "table_iv", "table_v"]
+    assert summary["figures"] == ["fig5_confidence_car.png", "pr_Car.png"]
+    for name in summary["figures"]:
+        assert (tmp_path / "report" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    t5 = pd.read_csv(tmp_path / "report" / "table_v.csv", index_col="row")
+    # every row has learned masks: the rows' labels add the params that set them apart
+    assert len(t5) == 4 and all(r.startswith("estimated masks (learned) (detector.use_confidence=") for r in t5.index)
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "![pr_Car.png](pr_Car.png)" in text and "### Table II" in text
+    listed = pd.read_csv(tmp_path / "report" / "experiments.csv")
+    assert "stereo.model.split" in listed.columns and "seed" in listed.columns
+    # nothing but depth metrics: the detection tables and PR curves are skipped, saying why
+    bare = [Experiment("w", "workspace", params("none", 0), {"stereo.json": {"absrel": {"fg": 0.1}}})]
+    summary = write_report(bare, tmp_path / "bare")
+    assert summary["tables"] == ["table_iv"] and summary["figures"] == []
+    assert set(summary["skipped"]) == {"table_ii", "table_iii", "table_v", "fig5", "pr_curves"}
+    assert "Skipped: no experiment has the metrics of table_ii" in (tmp_path / "bare" / "report.md").read_text()
+
+
+def test_report_stage_on_this_run_and_on_saved_experiments(tmp_path: Path) -> None:
+    metrics = tmp_path / "metrics"
+    metrics.mkdir()
+    (metrics / "stereo.json").write_text(json.dumps(stereo(0.04)))
+    (metrics / "detection.json").write_text(json.dumps(detection(30.0)))
+    p = params("none", 0)
+    p["paths"] = {k: str(tmp_path / k) for k in ("synthetic_root", "frames", "depth_gt", "masks_gt", "disparity_dir",
+                  "models_dir", "logs_dir", "plots_dir", "stereo_models", "checkpoints_dir")}  # fmt: skip
+    p["paths"]["metrics_dir"] = str(metrics)
+    p["report"] = {"dir": str(tmp_path / "report")}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(p))
+    assert report_stage.main(["--params", str(tmp_path / "params.yaml")]) == 0
+    t4 = pd.read_csv(tmp_path / "report" / "table_iv.csv", index_col="row")
+    assert t4.loc["+ confidence (CG-Stereo)", "AP3D@0.7 moderate"] == 30.0
+    (tmp_path / "shown.json").write_text(json.dumps(exp_show()))
+    report_stage.main(["--params", str(tmp_path / "params.yaml"), "--exp-show", str(tmp_path / "shown.json")])
+    t4 = pd.read_csv(tmp_path / "report" / "table_iv.csv", index_col="row")
+    assert len(t4) == 4  # the main commit has the params of none-s0: one more run of that row
+    assert t4.loc["+ confidence (CG-Stereo)", "experiments"] == "main none-s0 none-s1"
