@@ -4,6 +4,7 @@ stages:
   synthesize:
     cmd: python -m stages.synthesize
     deps:
+      - pipeline/synth
       - pipeline/__init__.py
       - pipeline/geometry/__init__.py
       - pipeline/geometry/boxes.py
@@ -17,19 +18,6 @@ stages:
       - pipeline/kitti/layout.py
       - pipeline/kitti/planes.py
       - pipeline/kitti/velodyne.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/background.py
-      - pipeline/synth/camera.py
-      - pipeline/synth/config.py
-      - pipeline/synth/frame.py
-      - pipeline/synth/labels.py
-      - pipeline/synth/lidar.py
-      - pipeline/synth/primitives.py
-      - pipeline/synth/raycast.py
-      - pipeline/synth/scene.py
-      - pipeline/synth/shapes.py
-      - pipeline/synth/textures.py
-      - pipeline/synth/writer.py
       - stages/__init__.py
       - stages/config.py
       - stages/synthesize.py
@@ -217,6 +205,7 @@ stages:
       - pipeline/eval/__init__.py
       - pipeline/eval/depth.py
       - pipeline/eval/stereo.py
+      - pipeline/eval/stereo_baselines.py
       - pipeline/framewise.py
       - pipeline/geometry/__init__.py
       - pipeline/geometry/boxes.py

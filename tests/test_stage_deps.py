@@ -57,3 +57,13 @@ def test_closure_follows_relative_lazy_and_submodule_imports(tmp_path: Path) -> 
         "stages/__init__.py", "stages/run.py", "pipeline/__init__.py", "pipeline/lazy.py",
         "pipeline/geo/__init__.py", "pipeline/geo/frames.py", "pipeline/geo/boxes.py",
     }  # fmt: skip
+
+
+def test_geometry_imports_no_file_format() -> None:
+    """The camera model and geometry never import the KITTI file readers (which import geometry)."""
+    from tests.stage_deps import _imported_names
+
+    for path in sorted((ROOT / "pipeline" / "geometry").glob("*.py")):
+        module = "pipeline.geometry." + path.stem
+        bad = sorted(n for n in _imported_names(path, module) if n.startswith("pipeline.kitti"))
+        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"

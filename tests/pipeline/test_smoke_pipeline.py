@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 from stages.compose_params import compose
+from tests.stage_deps import import_closure, stage_modules
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["profile=tiny", "data.synth.n_train=4", "data.synth.n_val=2", "data.synth.scale=0.25"]
@@ -21,6 +22,7 @@ TINY = ["profile=tiny", "data.synth.n_train=4", "data.synth.n_val=2", "data.synt
 
 def _run(args: list[str], cwd: Path) -> str:
     env = {**os.environ, "DVC_NO_ANALYTICS": "1"}
+    env.pop("NUMBA_CACHE_DIR", None)  # set by this process's import of pipeline: the project picks its own
     proc = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, f"{' '.join(args)} failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}"
     return proc.stdout
@@ -50,9 +52,11 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
         assert (data / store / "zarr.json").is_file(), store
     assert (data / "models/stereo/car.pt").is_file()
     metrics = json.loads((data / "metrics/stereo.json").read_text())
-    assert metrics["epe"] > 0 and 0 <= metrics["d1"] <= 1 and metrics["seconds_per_frame"] > 0
+    assert metrics["epe"] > 0 and 0 <= metrics["d1"] <= 1 
     assert metrics["counts"]["disparity"]["all"]["evaluated"] > 0
-    assert metrics["trivial_baselines"]["constant"]["epe"] > 0
+    timing = json.loads((data / "derived/disparity/timing.json").read_text())  # timings stay out of the metrics
+    assert timing["groups"]["car"]["network_seconds_per_frame"] > 0 and "seconds_per_frame" not in metrics
+    assert metrics["baselines"]["constant"]["epe"] > 0 and metrics["baselines"]["sgbm"]["epe"] > 0
     assert set(metrics["absrel"]) == {"all", "fg", "fg_far"} and set(metrics["silog"]) == {"all", "fg", "fg_far"}
     assert "spearman" in metrics["confidence"]
     assert (data / "plots/stereo/confidence_car.csv").read_text().startswith("confidence_lo,")
@@ -76,14 +80,51 @@ def test_second_repro_runs_nothing(project: Path) -> None:
     assert "Running stage" not in out
 
 
+def test_lock_hashes_only_tracked_files_of_code_folders(project: Path) -> None:
+    """numba caches, __pycache__ and *.pyc never enter a folder dependency's hash (same on every machine)."""
+    lock = yaml.safe_load((project / "dvc.lock").read_text())["stages"]
+    assert list((project / ".cache" / "numba").rglob("*.nbi")), "the run compiled numba kernels into .cache/"
+    folders = 0
+    for stage in lock.values():
+        for dep in stage["deps"]:
+            if dep["path"].split("/")[0] in ("pipeline", "stages") and "nfiles" in dep:
+                tracked = _run(["git", "ls-files", dep["path"]], project).split()
+                assert dep["nfiles"] == len(tracked), (dep["path"], dep["nfiles"], len(tracked))
+                folders += 1
+    assert folders > 0
+
+
+def test_an_edit_deep_in_the_graph_reruns_exactly_the_stages_that_import_it(project: Path) -> None:
+    edited = "pipeline/geometry/boxes.py"
+    expected = {s for s, m in stage_modules(project / "dvc.yaml").items() if edited in import_closure(m, project)}
+    assert {"synthesize", "mask_gt"} <= expected and "depth_gt" not in expected
+    path = project / edited
+    original = path.read_text()
+    try:
+        path.write_text(original + "\n# an edit\n")
+        changed = set(json.loads(_run(["dvc", "status", "--json"], project)))
+        # foreach stages report as name@item
+        assert {s.split("@")[0] for s in changed} == expected, changed
+    finally:
+        path.write_text(original)
+    assert json.loads(_run(["dvc", "status", "--json"], project)) == {}
+
+
 def test_stereo_override_reruns_only_stereo_stages(project: Path) -> None:
     params = project / "params.yaml"
     original = params.read_text()
     try:
         # `dvc exp run -S` composes conf/ with the overrides (Hydra) and re-runs only what depends on them
         overrides = [arg for o in [*TINY, "stereo=hd3_single"] for arg in ("-S", o)]
+        # the README's dry run of an override: compose it into params.yaml, then `dvc repro --dry`
+        # (`dvc exp run --dry` fails in DVC: it dry-runs in a temporary copy that holds no outputs)
+        _run(["python", "-m", "stages.compose_params", *TINY, "stereo=hd3_single"], project)
+        dry = _run(["dvc", "repro", "--dry"], project)
+        params.write_text(original)
         out = _run(["dvc", "exp", "run", *overrides], project)
         ran = set(re.findall(r"Running stage '([^']+)'", out))
+        # the dry run names the stages the override changes directly; those after them follow
+        assert set(re.findall(r"Running stage '([^']+)'", dry)) == {"train_stereo@car"}
         assert ran == {"train_stereo@car", "infer_stereo"}, out
         assert yaml.safe_load(params.read_text())["stereo"]["name"] == "hd3_single"
         shown = _run(["dvc", "exp", "show", "--json"], project)
