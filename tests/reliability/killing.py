@@ -55,10 +55,11 @@ def temporaries(out: Path) -> list[Path]:
 def kill_mid_write(module: str, params: Path, out: Path, after_frames: int = 1, pause: float = 2.0,
                    timeout: float = 240.0) -> int:  # fmt: skip
     """Start stage ``module`` with ``params``, SIGKILL it once it has written ``after_frames`` frames of
-    its store ``out`` (into the temporary path); returns the killed process id.
+    the store ``out`` (into the writer's temporary path beside it); returns the killed process id.
 
     Asserts that the kill happened mid-write: the process was still running, and its temporary store
-    directory exists beside ``out``.
+    directory exists beside ``out``. (A stage that assembles several stores in a folder of its own
+    passes the store being written there, e.g. infer_stereo's ``.disparity.tmp/car.zarr``.)
     """
     script = textwrap.dedent(_SCRIPT).format(after=after_frames, mark=MARK, pause=pause, module=module,
                                              params=str(params))  # fmt: skip

@@ -10,7 +10,9 @@ from typing import Any
 import pytest
 import yaml
 
-from pipeline.store import DEPTH_GT, FRAMES, MASKS, StoreReader, StoreSchema
+from pipeline.stereo.model import HD3Stereo, StereoNetConfig
+from pipeline.stereo.persist import save_stereo_model
+from pipeline.store import DEPTH_GT, DISPARITY, FRAMES, MASKS, StoreReader, StoreSchema
 from stages import synthesize
 from stages.compose_params import compose
 from tests.reliability.killing import fingerprint, kill_mid_write, temporaries
@@ -24,28 +26,38 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("killworld")
     params: dict[str, Any] = yaml.safe_load(compose(TINY, conf_dir=ROOT / "conf"))
     params["paths"].update(synthetic_root=str(root / "raw"), frames=str(root / "frames.zarr"),
-                           depth_gt=str(root / "depth_gt.zarr"), masks_gt=str(root / "masks_gt.zarr"), metrics_dir=str(root / "metrics"))  # fmt: skip
+                           depth_gt=str(root / "depth_gt.zarr"), masks_gt=str(root / "masks_gt.zarr"), metrics_dir=str(root / "metrics"),
+                           disparity_dir=str(root / "disparity"), stereo_models=str(root / "models"),
+                           plots_dir=str(root / "plots"))  # fmt: skip
     params["data"]["root"] = str(root / "raw")
+    params["masks"].update(name="labels", store=str(root / "masks_gt.zarr"), run_segment=[], run_external=[])
     (root / "params.yaml").write_text(yaml.safe_dump(params))
     synthesize.main(["--params", str(root / "params.yaml")])
     return root
 
 
-def check_kill_and_rerun(module: str, params: Path, out: Path, schema: StoreSchema) -> None:
-    """Kill ``module`` twice mid-write -- without and with a previous store -- and re-run it in-process."""
+def check_kill_and_rerun(module: str, params: Path, out: Path, schema: StoreSchema, store: str | None = None,
+                         staging: Path | None = None) -> None:  # fmt: skip
+    """Kill ``module`` twice mid-write -- without and with a previous output -- and re-run it in-process.
+
+    ``out`` is the declared output: a store, or a folder holding ``store`` (then assembled by the stage
+    in ``staging`` and swapped in whole)."""
+    writing = (staging / store) if staging is not None and store is not None else out
+
     def rerun() -> None:
         importlib.import_module(module).main(["--params", str(params)])
-        assert StoreReader(out, schema).splits == ["train", "val"]
-        assert temporaries(out) == [], "the re-run left (or did not clean) a temporary store"
+        assert StoreReader(out / store if store else out, schema).splits == ["train", "val"]
+        assert temporaries(writing) == [], "the re-run left (or did not clean) a temporary store"
+        assert staging is None or not staging.exists()
 
     assert not out.exists()
-    pid = kill_mid_write(module, params, out)
+    pid = kill_mid_write(module, params, writing)
     assert not out.exists(), "a killed first run left something at the declared path"
-    assert temporaries(out) == [out.parent / f".{out.name}.tmp-{pid}"]
+    assert temporaries(writing) == [writing.parent / f".{writing.name}.tmp-{pid}"]
     rerun()
     before = fingerprint(out)
-    kill_mid_write(module, params, out)
-    assert fingerprint(out) == before, "a killed re-run changed the previous complete store"
+    kill_mid_write(module, params, writing)
+    assert fingerprint(out) == before, "a killed re-run changed the previous complete output"
     rerun()
 
 
@@ -54,7 +66,8 @@ def test_ingest_killed_mid_write(world: Path) -> None:
 
 
 def _upstream(world: Path, *modules: str) -> None:
-    for module, out in zip(("stages.ingest", "stages.depth_gt"), ("frames.zarr", "depth_gt.zarr"), strict=True):
+    for module, out in zip(("stages.ingest", "stages.depth_gt", "stages.mask_gt"),
+                           ("frames.zarr", "depth_gt.zarr", "masks_gt.zarr"), strict=True):  # fmt: skip
         if module in modules and not (world / out).exists():  # when a test runs alone
             importlib.import_module(module).main(["--params", str(world / "params.yaml")])
 
@@ -68,3 +81,12 @@ def test_depth_gt_killed_mid_write(world: Path) -> None:
 def test_mask_gt_killed_mid_write(world: Path) -> None:
     _upstream(world, "stages.ingest", "stages.depth_gt")
     check_kill_and_rerun("stages.mask_gt", world / "params.yaml", world / "masks_gt.zarr", MASKS)
+
+
+def test_infer_stereo_killed_mid_write(world: Path) -> None:
+    """infer_stereo assembles every group's store in a staging folder and swaps the folder in whole."""
+    _upstream(world, "stages.ingest", "stages.depth_gt", "stages.mask_gt")
+    net = StereoNetConfig(width=0.125, split=True, corr_range=(4, 4, 4), tree_levels=(1,) * 7)
+    save_stereo_model(world / "models" / "car.pt", HD3Stereo(net), net, {})  # untrained: the output's content is moot
+    check_kill_and_rerun("stages.infer_stereo", world / "params.yaml", world / "disparity", DISPARITY, store="car.zarr",
+                         staging=world / ".disparity.tmp")  # fmt: skip
