@@ -36,11 +36,11 @@ detector:                   # PointRCNN sizes and schedules (structure and const
   rcnn_nsample: 16          # (published 64; OpenPCDet 16)
   rois_per_frame: 32        # RCNN training RoIs per frame (published 64)
   gt_sample_range: [10, 15] # GT-sampling: randint(lo, hi) extra objects per frame (published 10..14)
-  rpn:                      # measured under load (1 thread): 0.45 s per frame-step + 0.1 s augmentation
-    epochs: 6
+  rpn:                      # measured under load (1 thread): 1.9 s per step of 4 frames incl. augmentation
+    epochs: 9
     batch_size: 4
     lr: 2.0e-3              # one-cycle maximum (published 0.002)
-  rcnn:                     # 0.42 s per frame-step
+  rcnn:                     # 1.2 s per step of 4 frames (RPN forward included)
     epochs: 4
     batch_size: 4
     lr: 2.0e-3
