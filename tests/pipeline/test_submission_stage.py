@@ -7,6 +7,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
@@ -90,3 +91,43 @@ def test_without_a_test_split_the_stage_writes_a_note(tmp_path: Path, world: Pat
     ingest.main(["--params", str(tmp_path / "params.yaml")])
     assert submission.run(params) == {}
     assert [p.name for p in (tmp_path / "submission").iterdir()] == [submission.NOTE]
+
+
+def test_evaluate_writes_test_results_that_the_submission_accepts(tmp_path: Path, kitti_calib: Any) -> None:
+    """detect's stores (val and test) -> evaluate's merged result files -> a valid archive (W x H image)."""
+    from pipeline.kitti.labels import Labels, labels_to_columns
+    from pipeline.store import DETECTIONS, StoreWriter
+    from stages import evaluate
+    from stages.detect import image_boxes
+
+    h, w = 375, 1242
+    boxes = np.array([[1.5, 1.6, 3.9, 1.0, 1.65, 20.0, 0.3], [1.5, 1.6, 3.9, -9.0, 1.65, 10.0, 1.2]], np.float32)
+    bbox = image_boxes(boxes.astype(np.float64), kitti_calib, (h, w))  # the second box is clipped at the border
+    gt = Labels(type=["Car"], truncated=[0.0], occluded=[0], alpha=[0.0], bbox=bbox[:1], dimensions=boxes[:1, :3],
+                location=boxes[:1, 3:6], rotation_y=boxes[:1, 6])  # fmt: skip
+    img = np.zeros((h, w, 3), np.uint8)
+    with StoreWriter(tmp_path / "frames.zarr", FRAMES, producer="test", attrs={"classes": []}) as st:
+        for split, ids in (("val", ["000007"]), ("test", ["000000", "000001"])):
+            sw = st.split(split, ids, map_shape=(h, w))
+            for i in range(len(ids)):
+                extra = {"labels": labels_to_columns(gt)} if split == "val" else {}
+                sw.write(i, left=img, right=img, calib=kitti_calib.as_array(), lidar=np.ones((3, 4), np.float32),
+                         **extra)  # fmt: skip
+    (tmp_path / "det").mkdir()
+    with StoreWriter(tmp_path / "det" / "car.zarr", DETECTIONS, producer="detect", attrs={"classes": ["Car"]}) as st:
+        for split, ids in (("val", ["000007"]), ("test", ["000000", "000001"])):
+            sw = st.split(split, ids)
+            for i in range(len(ids)):
+                n = 2 if i == 0 else 0  # the second test frame has no detection: an empty file
+                sw.write(i, boxes={"box": boxes[:n], "bbox": bbox[:n], "alpha": np.zeros(n, np.float32),
+                                   "score": np.full(n, 0.9, np.float32), "type": np.zeros(n, np.uint8)},
+                         seconds=np.float64(0.1))  # fmt: skip
+    params = _params(tmp_path, ["profile=tiny"])
+    params["paths"].update(detections_dir=str(tmp_path / "det"), metrics_dir=str(tmp_path / "metrics"),
+                           plots_dir=str(tmp_path / "plots"))  # fmt: skip
+    params["profile"]["stereo_groups"] = ["car"]
+    evaluate.run(params)
+    assert (tmp_path / "results" / "test" / "000001.txt").read_text() == ""
+    summary = submission.run(params)
+    assert summary == {"frames": 2, "detections": {"Car": 2}, "empty_frames": 1, "total_detections": 2}
+    assert bbox[1, 0] == 0.0 and bbox[1, 2] > 0  # clipped to the image by detect, accepted by the validation
