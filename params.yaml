@@ -78,6 +78,40 @@ profile:
     val_frames: 12
     nproc: 1
     device: cpu
+  detector:
+    num_points: 4096
+    width: 0.5
+    sa_npoints:
+    - 1024
+    - 256
+    - 64
+    - 16
+    sa_nsamples:
+    - 16
+    - 32
+    roi_points: 128
+    rcnn_npoints:
+    - 32
+    - 8
+    rcnn_nsample: 16
+    rois_per_frame: 32
+    gt_sample_range:
+    - 10
+    - 15
+    rpn:
+      epochs: 9
+      batch_size: 4
+      lr: 0.002
+    rcnn:
+      epochs: 4
+      batch_size: 4
+      lr: 0.002
+    checkpoint_every: 50
+    log_every: 5
+    num_workers: 0
+    nproc: 1
+    device: cpu
+    threads: 1
 stereo:
   name: hd3_split
   model:
@@ -111,6 +145,74 @@ masks:
 detector:
   name: pointrcnn
   use_confidence: true
+  far_depth: 40.0
+  sa_radii:
+  - - 0.1
+    - 0.5
+  - - 0.5
+    - 1.0
+  - - 1.0
+    - 2.0
+  - - 2.0
+    - 4.0
+  loc_scope: 3.0
+  loc_bin_size: 0.5
+  num_head_bin: 12
+  pool_extra_width: 1.0
+  rcnn_radii:
+  - 0.2
+  - 0.4
+  rcnn_loc_scope: 1.5
+  rcnn_loc_bin_size: 0.5
+  rcnn_num_head_bin: 9
+  depth_normalizer: 70.0
+  seg_threshold: 0.3
+  focal_alpha: 0.25
+  focal_gamma: 2.0
+  targets:
+    gt_extra_width: 0.2
+    fg_ratio: 0.5
+    reg_fg_thresh: 0.55
+    cls_fg_thresh: 0.6
+    cls_bg_thresh: 0.45
+    cls_bg_thresh_lo: 0.05
+    hard_bg_ratio: 0.8
+    roi_jitter: true
+  augment:
+    rotation: 0.17453292519943295
+    scale:
+    - 0.95
+    - 1.05
+    flip: true
+    gt_sampling: true
+    gt_sample_min_points: 5
+    gt_sample_tries: 100
+    hard_fraction: 0.6
+    hard_max_points: 100
+  train_proposals:
+    pre_nms: 9000
+    post_nms: 512
+    nms_threshold: 0.85
+    split_depth: 40.0
+    max_depth: 80.0
+    near_fraction: 0.7
+  test_proposals:
+    pre_nms: 9000
+    post_nms: 100
+    nms_threshold: 0.8
+    split_depth: 40.0
+    max_depth: 80.0
+    near_fraction: 0.7
+  score_threshold: 0.3
+  final_nms: 0.1
+  optim:
+    div_factor: 10.0
+    pct_start: 0.4
+    moms:
+    - 0.95
+    - 0.85
+    weight_decay: 0.001
+    grad_clip: 1.0
 seed: 0
 paths:
   synthetic_root: data/raw/synthetic
@@ -124,6 +226,9 @@ paths:
   plots_dir: data/plots
   stereo_models: data/models/stereo
   checkpoints_dir: data/checkpoints
+  detector_models: data/models/detector
+  detections_dir: data/derived/detections
+  detection_results: data/derived/kitti_results
 class_groups:
   car:
   - Car
