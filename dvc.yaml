@@ -262,6 +262,194 @@ stages:
           x: confidence_lo
           y: error_median
 
+  train_seg:
+    cmd: python -m stages.train_seg
+    deps:
+      - ${paths.frames}
+      - ${paths.masks_gt}
+      - pipeline/__init__.py
+      - pipeline/masks/__init__.py
+      - pipeline/masks/segment.py
+      - pipeline/masks/segnet.py
+      - pipeline/store.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - pipeline/train/__init__.py
+      - pipeline/train/checkpoint.py
+      - pipeline/train/data.py
+      - pipeline/train/distributed.py
+      - pipeline/train/errors.py
+      - pipeline/train/live.py
+      - pipeline/train/loop.py
+      - pipeline/train/seeding.py
+      - stages/__init__.py
+      - stages/config.py
+      - stages/train_seg.py
+    params:
+      - seed
+      - profile.seg
+    outs:
+      - ${paths.seg_model}
+    metrics:
+      - ${paths.logs_dir}/seg/metrics.json:
+          cache: false
+          persist: true
+    plots:
+      - ${paths.logs_dir}/seg/plots/metrics:
+          cache: false
+          persist: true
+          x: step
+
+  segment:
+    foreach: ${masks.run_segment}
+    do:
+      cmd: python -m stages.segment
+      deps:
+        - ${paths.frames}
+        - ${paths.masks_gt}
+        - ${paths.seg_model}
+        - pipeline/__init__.py
+        - pipeline/jsonio.py
+        - pipeline/masks/__init__.py
+        - pipeline/masks/segment.py
+        - pipeline/masks/segnet.py
+        - pipeline/store.py
+        - pipeline/synth/__init__.py
+        - pipeline/synth/config.py
+        - pipeline/train/__init__.py
+        - pipeline/train/checkpoint.py
+        - pipeline/train/data.py
+        - pipeline/train/distributed.py
+        - pipeline/train/errors.py
+        - pipeline/train/live.py
+        - pipeline/train/loop.py
+        - pipeline/train/seeding.py
+        - stages/__init__.py
+        - stages/config.py
+        - stages/segment.py
+      params:
+        - masks.name
+        - segment
+        - profile.seg.device
+        - profile.shard_mb
+        - class_groups
+      outs:
+        - ${masks.store}
+      metrics:
+        - ${paths.metrics_dir}/segmentation.json:
+            cache: false
+
+  masks_external:
+    foreach: ${masks.run_external}
+    do:
+      cmd: python -m stages.masks_external
+      deps:
+        - ${masks.external_dir}
+        - ${paths.frames}
+        - pipeline/__init__.py
+        - pipeline/framewise.py
+        - pipeline/jsonio.py
+        - pipeline/kitti/__init__.py
+        - pipeline/kitti/errors.py
+        - pipeline/kitti/images.py
+        - pipeline/kitti/labels.py
+        - pipeline/masks/__init__.py
+        - pipeline/masks/external.py
+        - pipeline/parallel.py
+        - pipeline/store.py
+        - pipeline/synth/__init__.py
+        - pipeline/synth/config.py
+        - stages/__init__.py
+        - stages/config.py
+        - stages/masks_external.py
+      params:
+        - masks.name
+        - masks.external_dir
+        - masks.rider_dilation
+        - masks.min_area
+        - masks.class_map
+        - profile.workers
+        - profile.shard_mb
+      outs:
+        - ${masks.store}
+
+  clouds:
+    cmd: python -m stages.clouds
+    deps:
+      - ${paths.frames}
+      - ${masks.store}
+      - ${paths.disparity_dir}
+      - pipeline/__init__.py
+      - pipeline/clouds/__init__.py
+      - pipeline/clouds/build.py
+      - pipeline/clouds/kernels.py
+      - pipeline/clouds/metrics.py
+      - pipeline/eval/__init__.py
+      - pipeline/eval/kitti.py
+      - pipeline/eval/kitti_match.py
+      - pipeline/framewise.py
+      - pipeline/geometry/__init__.py
+      - pipeline/geometry/boxes.py
+      - pipeline/geometry/calibration.py
+      - pipeline/geometry/frames.py
+      - pipeline/geometry/iou.py
+      - pipeline/geometry/planes.py
+      - pipeline/jsonio.py
+      - pipeline/kitti/__init__.py
+      - pipeline/kitti/calib.py
+      - pipeline/kitti/errors.py
+      - pipeline/kitti/labels.py
+      - pipeline/kitti/layout.py
+      - pipeline/parallel.py
+      - pipeline/store.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - stages/__init__.py
+      - stages/clouds.py
+      - stages/config.py
+    params:
+      - seed
+      - clouds
+      - masks.name
+      - profile.stereo_groups
+      - profile.workers
+      - profile.shard_mb
+      - class_groups
+    outs:
+      - ${paths.clouds_dir}
+    metrics:
+      - ${paths.metrics_dir}/clouds.json:
+          cache: false
+
+  export_clouds:
+    cmd: python -m stages.export_clouds
+    deps:
+      - ${paths.clouds_dir}
+      - ${paths.frames}
+      - ${data.root}
+      - pipeline/__init__.py
+      - pipeline/geometry/__init__.py
+      - pipeline/geometry/calibration.py
+      - pipeline/geometry/frames.py
+      - pipeline/kitti/__init__.py
+      - pipeline/kitti/calib.py
+      - pipeline/kitti/errors.py
+      - pipeline/kitti/export.py
+      - pipeline/kitti/layout.py
+      - pipeline/kitti/planes.py
+      - pipeline/kitti/velodyne.py
+      - pipeline/store.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - stages/__init__.py
+      - stages/config.py
+      - stages/export_clouds.py
+    params:
+      - export_clouds
+      - profile.stereo_groups
+    outs:
+      - ${paths.export_dir}
+
   train_detector:
     foreach: ${profile.stereo_groups}
     do:

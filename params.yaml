@@ -78,6 +78,25 @@ profile:
     val_frames: 12
     nproc: 1
     device: cpu
+  seg:
+    width: 0.25
+    levels: 4
+    input_scale: 0.5
+    epochs: 5
+    batch_size: 4
+    lr: 0.002
+    milestones:
+    - 4
+    gamma: 0.3
+    crop:
+    - 128
+    - 256
+    fg_weight: 2.0
+    checkpoint_every: 50
+    log_every: 5
+    num_workers: 0
+    val_frames: 12
+    device: cpu
   detector:
     num_points: 4096
     width: 0.5
@@ -140,8 +159,37 @@ stereo:
   init_checkpoint: null
   sync_split_decoders: false
 masks:
-  name: labels
-  store: data/derived/masks_gt.zarr
+  name: learned
+  store: data/derived/masks_pred.zarr
+  run_segment:
+  - learned
+  run_external: []
+  external_dir: null
+clouds:
+  source: stereo
+  lidar_channel: one
+  min_disparity: 1.0
+  max_depth: 80.0
+  x_range:
+  - -40.0
+  - 40.0
+  y_range:
+  - -1.0
+  - 3.0
+  z_range:
+  - 0.0
+  - 70.4
+  ground_tau: 0.2
+  camera_height: 1.65
+  region: auto
+  horizon_margin_px: 0.0
+  prior_band: 0.6
+  fit_max_depth: 40.0
+  max_fit_points: 4000
+  ransac_threshold: 0.1
+  ransac_iterations: 100
+  min_inliers: 100
+  max_tilt_deg: 10.0
 detector:
   name: pointrcnn
   use_confidence: true
@@ -226,6 +274,9 @@ paths:
   plots_dir: data/plots
   stereo_models: data/models/stereo
   checkpoints_dir: data/checkpoints
+  seg_model: data/models/seg.pt
+  clouds_dir: data/derived/clouds
+  export_dir: data/derived/kitti_export
   detector_models: data/models/detector
   detections_dir: data/derived/detections
   detection_results: data/derived/kitti_results
@@ -256,6 +307,10 @@ stereo_eval:
   gt: sparse
   far_depth: 20.0
   confidence_bin: 0.05
+segment:
+  min_area: 10
+export_clouds:
+  files: hardlink
   d1_abs_px: 3.0
   d1_rel: 0.05
   distance_bands:

@@ -42,6 +42,9 @@ class PathsConfig:
     plots_dir: str
     stereo_models: str
     checkpoints_dir: str
+    seg_model: str = "data/models/seg.pt"
+    clouds_dir: str = "data/derived/clouds"
+    export_dir: str = "data/derived/kitti_export"
     detector_models: str = "data/models/detector"
     detections_dir: str = "data/derived/detections"
     detection_results: str = "data/derived/kitti_results"
@@ -84,12 +87,34 @@ class StereoTrainConfig:
 
 
 @dataclass(frozen=True)
+class SegTrainConfig:
+    """Network size and training schedule of the segmentation network (``profile.seg``)."""
+
+    width: float
+    levels: int
+    input_scale: float
+    epochs: int
+    batch_size: int
+    lr: float
+    milestones: list[int]
+    gamma: float
+    crop: list[int]
+    fg_weight: float
+    checkpoint_every: int
+    log_every: int
+    num_workers: int
+    val_frames: int
+    device: str
+
+
+@dataclass(frozen=True)
 class ProfileConfig:
     name: str
     workers: int
     shard_mb: int
     stereo_groups: list[str]
     stereo: StereoTrainConfig
+    seg: SegTrainConfig | None = None
     detector: DetectorTrainConfig | None = None
 
 
@@ -149,6 +174,51 @@ class StereoEvalConfig:
 class MasksConfig:
     name: str
     store: str
+    run_segment: list[str] = field(default_factory=list)  # [learned]: stage segment@learned runs
+    run_external: list[str] = field(default_factory=list)  # [external]: stage masks_external@external runs
+    external_dir: str | None = None  # masks=external: folder of <frame id>.png Cityscapes train-id maps
+    rider_dilation: int = 5  # px
+    min_area: int = 10  # px
+    class_map: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def oracle(self) -> bool:
+        """True for ``masks=labels``: test-time masks projected from the GT labels."""
+        return self.name == "labels"
+
+
+@dataclass(frozen=True)
+class SegmentConfig:
+    min_area: int
+
+
+@dataclass(frozen=True)
+class CloudsConfig:
+    """``clouds`` (conf/clouds/): see pipeline/clouds/build.py for every knob."""
+
+    source: str
+    lidar_channel: str
+    min_disparity: float
+    max_depth: float
+    x_range: list[float]
+    y_range: list[float]
+    z_range: list[float]
+    ground_tau: float
+    camera_height: float
+    region: str
+    horizon_margin_px: float
+    prior_band: float
+    fit_max_depth: float
+    max_fit_points: int
+    ransac_threshold: float
+    ransac_iterations: int
+    min_inliers: int
+    max_tilt_deg: float
+
+
+@dataclass(frozen=True)
+class ExportCloudsConfig:
+    files: str
 
 
 @dataclass(frozen=True)

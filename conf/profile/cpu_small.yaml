@@ -26,6 +26,22 @@ stereo:
   val_frames: 12
   nproc: 1                  # > 1: torchrun with DistributedDataParallel
   device: cpu
+seg:                        # the segmentation network of masks=learned (stage train_seg)
+  width: 0.25               # channel multiplier of the U-Net (1.0: 32..512 channels, 7.8 M parameters)
+  levels: 4                 # downsamplings
+  input_scale: 0.5          # the network sees the image at half size (logits resized back): 1/4 of the compute
+  epochs: 5                 # 250 steps: about 1.4 CPU-seconds each (6 min of CPU, ~3.5 min on 2 idle cores)
+  batch_size: 4
+  lr: 2.0e-3
+  milestones: [4]
+  gamma: 0.3
+  crop: [128, 256]          # pixels (h, w)
+  fg_weight: 2.0            # cross-entropy weight of object classes relative to background
+  checkpoint_every: 50      # steps
+  log_every: 5
+  num_workers: 0
+  val_frames: 12
+  device: cpu
 detector:                   # PointRCNN sizes and schedules (structure and constants in conf/detector)
   num_points: 4096          # input points per frame (published 16384)
   width: 0.5                # MLP width multiplier (1.0 = published)

@@ -26,6 +26,22 @@ stereo:
   val_frames: 200
   nproc: 8
   device: cuda
+seg:
+  width: 1.0
+  levels: 4
+  input_scale: 1.0
+  epochs: 100
+  batch_size: 16
+  lr: 1.0e-3
+  milestones: [60, 85]
+  gamma: 0.1
+  crop: [320, 896]
+  fg_weight: 2.0
+  checkpoint_every: 500
+  log_every: 20
+  num_workers: 8
+  val_frames: 200
+  device: cuda
 detector:                   # the published PointRCNN (tools/cfgs/default.yaml; paper Sec. IV: RCNN 50 epochs)
   num_points: 16384
   width: 1.0

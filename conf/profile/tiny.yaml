@@ -13,6 +13,16 @@ stereo:
   checkpoint_every: 2
   log_every: 1
   val_frames: 2
+seg:
+  width: 0.125
+  levels: 3
+  epochs: 1
+  batch_size: 2
+  milestones: []
+  crop: [64, 128]
+  checkpoint_every: 2
+  log_every: 1
+  val_frames: 2
 detector:
   num_points: 1024
   width: 0.125

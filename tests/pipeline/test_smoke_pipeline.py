@@ -61,6 +61,21 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
     assert "spearman" in metrics["confidence"]
     assert (data / "plots/stereo/confidence_car.csv").read_text().startswith("confidence_lo,")
     assert (data / "logs/stereo_car/metrics.json").is_file()
+    # test-time masks (masks=learned by default), clouds, export
+    assert (data / "models/seg.pt").is_file() and (data / "derived/masks_pred.zarr/zarr.json").is_file()
+    assert (data / "logs/seg/metrics.json").is_file()
+    seg = json.loads((data / "metrics/segmentation.json").read_text())
+    assert seg["masks"] == "learned" and seg["split"] == "val" and "background" in seg["iou"]
+    assert set(seg["foreground"]) >= {"foreground", "car"}
+    clouds = json.loads((data / "metrics/clouds.json").read_text())
+    assert clouds["masks"] == "learned" and clouds["oracle"] is False and clouds["source"] == "stereo"
+    assert clouds["group"] == "car" and clouds["val"]["frames"] == 2 and clouds["frames_with_gt_plane"] == 2
+    assert clouds["plane_fallback_frames"] >= 0 and clouds["splits"]["train"]["frames"] == 4
+    assert (data / "derived/clouds/car.zarr/zarr.json").is_file()
+    export = data / "derived/kitti_export/car"
+    assert sorted(p.stem for p in (export / "training/velodyne").glob("*.bin")) == [f"{i:06d}" for i in range(6)]
+    assert (export / "ImageSets/val.txt").read_text().split() == ["000004", "000005"]
+    assert len(list((export / "training/planes").glob("*.txt"))) == 6
     # detector (tiny profile): model, detections, KITTI result files merged over groups, detection metrics
     assert (data / "models/detector/car.pt").is_file() and (data / "logs/detector_car_rcnn/metrics.json").is_file()
     assert (data / "derived/detections/car.zarr/zarr.json").is_file()
@@ -125,7 +140,9 @@ def test_stereo_override_reruns_only_stereo_stages(project: Path) -> None:
         ran = set(re.findall(r"Running stage '([^']+)'", out))
         # the dry run names the stages the override changes directly; those after them follow
         assert set(re.findall(r"Running stage '([^']+)'", dry)) == {"train_stereo@car"}
-        assert ran == {"train_stereo@car", "infer_stereo"}, out
+        # the stages after the disparity (clouds, export, detector) follow; nothing before the stereo model runs
+        assert {"train_stereo@car", "infer_stereo", "clouds", "export_clouds"} <= ran, out
+        assert not ran & {"synthesize", "ingest", "depth_gt", "mask_gt", "train_seg", "segment@learned"}, out
         assert yaml.safe_load(params.read_text())["stereo"]["name"] == "hd3_single"
         shown = _run(["dvc", "exp", "show", "--json"], project)
         assert "hd3_single" in shown and "epe" in shown
@@ -136,5 +153,25 @@ def test_stereo_override_reruns_only_stereo_stages(project: Path) -> None:
         assert set(json.loads(_run(["dvc", "status", "--json"], project))) == {"mask_gt"}
         params.write_text(compose([*TINY, "data.synth.seed=5"], conf_dir=ROOT / "conf"))
         assert "synthesize" in json.loads(_run(["dvc", "status", "--json"], project))
+    finally:
+        params.write_text(original)
+
+
+def test_masks_override_reruns_only_the_stages_from_the_masks_on(project: Path) -> None:
+    """The stereo models are trained on GT masks: a test-time masks source re-runs infer_stereo onwards only."""
+    params = project / "params.yaml"
+    original = params.read_text()
+    before = {"synthesize", "ingest", "depth_gt", "mask_gt", "train_stereo@car", "train_seg", "segment@learned"}
+    try:
+        for source, producer in (("labels", set()), ("external", {"masks_external@external"})):
+            overrides = [arg for o in [*TINY, f"masks={source}"] for arg in ("-S", o)]
+            out = _run(["dvc", "exp", "run", *overrides], project)
+            ran = set(re.findall(r"Running stage '([^']+)'", out))
+            assert producer | {"infer_stereo", "clouds", "export_clouds"} <= ran, out
+            assert not ran & before, out
+            clouds = json.loads((project / "data/metrics/clouds.json").read_text())
+            assert clouds["oracle"] is (source == "labels") and clouds["masks"].startswith(source)
+        store = project / "data/derived/masks_external.zarr"
+        assert (store / "zarr.json").is_file() and json.loads((store / "zarr.json").read_text())["attributes"]["source"] == "external"
     finally:
         params.write_text(original)

@@ -1,0 +1,314 @@
+"""The point cloud the detector sees (paper Sec. III-A, III-D): foreground points plus ground-plane points.
+
+Per frame:
+
+1. Stereo: disparity -> rect-frame points by Eq. 1 with the frame's P2 and P2/P3 baseline
+   (:func:`pipeline.geometry.points.disparity_to_points`; fused kernel :func:`.kernels.stereo_points`),
+   fourth channel the stereo confidence in [0, 1]. Pixels below ``min_disparity`` or deeper than
+   ``max_depth`` give no point. LiDAR (``source="lidar"``): the frame's scan in the rect frame, kept
+   where it projects into the left image with positive depth, fourth channel 1 or the reflectance.
+2. Points outside PointRCNN's area scope (x [-40, 40], y [-1, 3], z [0, 70.4] m by default) are dropped.
+3. Foreground: points of pixels whose test-time mask instance has one of the group's classes.
+4. Ground plane, as 3DOP does for stereo: RANSAC on the points of the road region -- the ``road`` map
+   when the masks store has one (external Cityscapes label maps), otherwise the background pixels
+   below the horizon of the nominal plane (camera ``camera_height`` m above a level road) -- limited to
+   points within ``prior_band`` m of the nominal plane and at most ``fit_max_depth`` deep, subsampled
+   to ``max_fit_points``; least-squares refit on the inliers. The fit *falls back* to the nominal plane
+   (a counted event, ``plane_fallback``) when there are fewer than ``min_inliers`` inliers or the normal
+   is tilted more than ``max_tilt_deg`` from the nominal one -- e.g. a frame with no valid disparity.
+5. Background points within ``ground_tau`` m of the plane are kept as ground; other background goes.
+
+A frame can end with no points (no valid disparity, nothing in scope): it is written as an empty cloud
+and counted (``empty_frames`` in the measurements); the detector sees an empty scene, never a crash.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.clouds import kernels
+from pipeline.clouds.metrics import frame_measurements
+from pipeline.framewise import map_frames
+from pipeline.geometry.frames import rect_to_image, stereo_baseline
+from pipeline.geometry.planes import nominal_plane, plane_angle_deg, ransac_plane
+from pipeline.kitti.calib import Calibration
+from pipeline.kitti.labels import columns_to_labels
+from pipeline.store import CLOUDS, DEFAULT_SHARD_BYTES, DISPARITY, FRAMES, MASKS, SplitReader, StoreError, StoreReader
+
+REGIONS = ("auto", "road", "below_horizon")
+LIDAR_CHANNELS = ("one", "reflectance")
+
+
+@dataclass(frozen=True)
+class CloudParams:
+    """Knobs of the cloud construction (units: metres, pixels of disparity, degrees)."""
+
+    min_disparity: float = 1.0
+    max_depth: float = 80.0
+    x_range: tuple[float, float] = (-40.0, 40.0)
+    y_range: tuple[float, float] = (-1.0, 3.0)
+    z_range: tuple[float, float] = (0.0, 70.4)
+    ground_tau: float = 0.2
+    camera_height: float = 1.65
+    region: str = "auto"
+    horizon_margin_px: float = 0.0
+    prior_band: float = 0.6
+    fit_max_depth: float = 40.0
+    max_fit_points: int = 4000
+    ransac_threshold: float = 0.1
+    ransac_iterations: int = 100
+    min_inliers: int = 100
+    max_tilt_deg: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.region not in REGIONS:
+            raise ValueError(f"clouds region must be one of {REGIONS}, got {self.region!r}")
+        if not (self.min_disparity > 0 and self.max_depth > 0 and self.ground_tau >= 0):
+            raise ValueError("min_disparity and max_depth must be > 0 and ground_tau >= 0")
+
+    def scope(self) -> np.ndarray:
+        return np.array([*self.x_range, *self.y_range, *self.z_range], dtype=np.float64)
+
+
+@dataclass
+class FrameCloud:
+    """One frame's cloud: ``values`` (M, 4) float32 x, y, z (rect, m) + 4th channel; ``kind`` (M,) uint8
+    0 = foreground, 1 = ground; ``plane`` (4,) unit normal up; ``fallback`` True when the nominal plane
+    was used; ``fit_points`` RANSAC candidates, ``inliers`` of the fitted plane."""
+
+    values: np.ndarray
+    kind: np.ndarray
+    plane: np.ndarray
+    fallback: bool
+    fit_points: int
+    inliers: int
+
+    def counts(self) -> np.ndarray:
+        fg = int((self.kind == 0).sum())
+        return np.array([fg, len(self.kind) - fg, len(self.kind)], np.int64)
+
+
+def horizon_top_row(P2: np.ndarray, params: CloudParams) -> int:
+    """First image row of the below-horizon region: the horizon of a level plane is the row of the
+    forward direction, ``v = P2[1, 2] / P2[2, 2]`` (= c_v); ``horizon_margin_px`` moves it down."""
+    return int(np.floor(P2[1, 2] / P2[2, 2] + params.horizon_margin_px)) + 1
+
+
+def use_road(road: np.ndarray | None, params: CloudParams) -> bool:
+    """Whether the road region is the masks' ``road`` map (``region`` auto/road and a map exists)."""
+    if params.region == "road" and road is None:
+        raise ValueError("clouds region 'road' needs a masks store with a road map (masks=external)")
+    return road is not None and params.region in ("auto", "road")
+
+
+def region_mask(instance: np.ndarray, road: np.ndarray | None, P2: np.ndarray, params: CloudParams) -> np.ndarray:
+    """(H, W) bool road region of a frame (see the module docstring): ``road`` when given and
+    ``params.region`` is ``auto``/``road``, else the pixels of no instance below the nominal horizon
+    (:func:`horizon_top_row`)."""
+    if use_road(road, params):
+        return np.asarray(road, dtype=bool)
+    region = instance == 0
+    region[: max(min(horizon_top_row(P2, params), region.shape[0]), 0)] = False
+    return region
+
+
+def instance_lookup(types: np.ndarray, store_classes: list[str], classes: list[str]) -> np.ndarray:
+    """(K + 1,) bool: True for the instance ids (1..K, 0 = background) whose class is one of ``classes``."""
+    wanted = np.array([store_classes[int(t)] in classes for t in types], dtype=bool)
+    return np.concatenate([[False], wanted])
+
+
+def fit_ground(values: np.ndarray, cls: np.ndarray, params: CloudParams, seed: int) -> tuple[np.ndarray, bool, int, int]:
+    """RANSAC ground plane from the ``FIT`` points: ``(plane, fallback, candidates, inliers)``."""
+    nominal = nominal_plane(params.camera_height)
+    cand, n_cand = kernels.gather_fit(values, cls, int(params.max_fit_points))
+    if len(cand) < max(params.min_inliers, 3):
+        return nominal, True, n_cand, 0
+    plane, inliers = ransac_plane(cand, params.ransac_threshold, params.ransac_iterations, seed)
+    if inliers < params.min_inliers or plane_angle_deg(plane, nominal) > params.max_tilt_deg:
+        return nominal, True, n_cand, inliers
+    return plane, False, n_cand, inliers
+
+
+def _finish(values: np.ndarray, cls: np.ndarray, params: CloudParams, seed: int) -> FrameCloud:
+    plane, fallback, n_cand, inliers = fit_ground(values, cls, params, seed)
+    kept, kind = kernels.select_points(values, cls, plane, float(params.ground_tau))
+    return FrameCloud(kept, kind, plane, fallback, n_cand, inliers)
+
+
+def stereo_cloud(disparity: np.ndarray, confidence: np.ndarray, instance: np.ndarray, fg_lookup: np.ndarray,
+                 road: np.ndarray | None, P2: np.ndarray, baseline: float, params: CloudParams,
+                 seed: int = 0) -> FrameCloud:  # fmt: skip
+    """The cloud of one frame from its (H, W) disparity (px) and confidence, the (H, W) test-time
+    instance map with its (K + 1,) foreground lookup (:func:`instance_lookup`), the optional (H, W) road
+    map, P2 (3, 4) and the baseline (m)."""
+    nominal = nominal_plane(params.camera_height)
+    road_map = np.ascontiguousarray(road, dtype=np.bool_) if use_road(road, params) else np.zeros((1, 1), np.bool_)
+    values, cls = kernels.stereo_points(
+        np.ascontiguousarray(disparity, dtype=np.float32), np.ascontiguousarray(confidence, dtype=np.float32),
+        np.ascontiguousarray(instance, dtype=np.uint16), np.ascontiguousarray(fg_lookup, dtype=np.bool_), road_map,
+        horizon_top_row(P2, params), np.ascontiguousarray(P2, dtype=np.float64), float(baseline),
+        float(params.min_disparity), float(params.max_depth), params.scope(), nominal, float(params.prior_band),
+        float(params.fit_max_depth),
+    )  # fmt: skip
+    return _finish(values, cls, params, seed)
+
+
+def lidar_cloud(lidar: np.ndarray, fg: np.ndarray, region: np.ndarray, P2: np.ndarray, params: CloudParams,
+                channel: str = "one", seed: int = 0) -> FrameCloud:  # fmt: skip
+    """The cloud of one frame from its LiDAR scan (N, 4) (x, y, z rect m, reflectance), filtered like
+    a stereo cloud: points that project into the (H, W) image with positive depth; 4th channel 1
+    (``channel="one"``) or the reflectance."""
+    if channel not in LIDAR_CHANNELS:
+        raise ValueError(f"lidar channel must be one of {LIDAR_CHANNELS}, got {channel!r}")
+    pts = np.asarray(lidar, dtype=np.float32)
+    h, w = fg.shape
+    uv, depth = rect_to_image(pts[:, :3], P2)
+    with np.errstate(invalid="ignore"):
+        u, v = np.round(uv[:, 0]), np.round(uv[:, 1])
+        ok = (depth > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h) & (depth <= params.max_depth)
+    scope = params.scope()
+    p = pts[:, :3]
+    ok &= ((p[:, 0] >= scope[0]) & (p[:, 0] <= scope[1]) & (p[:, 1] >= scope[2]) & (p[:, 1] <= scope[3])
+           & (p[:, 2] >= scope[4]) & (p[:, 2] <= scope[5]))  # fmt: skip
+    idx = np.flatnonzero(ok)
+    ui, vi = u[idx].astype(np.int64), v[idx].astype(np.int64)
+    values = np.empty((len(idx), 4), np.float32)
+    values[:, :3] = p[idx]
+    values[:, 3] = 1.0 if channel == "one" else pts[idx, 3]
+    nominal = nominal_plane(params.camera_height)
+    near = (np.abs(values[:, :3].astype(np.float64) @ nominal[:3] + nominal[3]) <= params.prior_band) & (
+        values[:, 2] <= params.fit_max_depth)
+    cls = np.where(fg[vi, ui], kernels.FG, np.where(region[vi, ui] & near, kernels.FIT, kernels.BG)).astype(np.uint8)
+    return _finish(values, cls, params, seed)
+
+
+def group_foreground(instance: np.ndarray, types: np.ndarray, store_classes: list[str], classes: list[str]) -> np.ndarray:
+    """(H, W) bool: pixels of instances whose class (``store_classes[type]``) is one of ``classes``."""
+    return instance_lookup(types, store_classes, classes)[instance]
+
+
+@dataclass(frozen=True)
+class _Job:
+    frames: str
+    masks: str
+    disparity: str | None
+    classes: tuple[str, ...]
+    params: CloudParams
+    source: str
+    lidar_channel: str
+    seed: int
+    measure_splits: tuple[str, ...]
+    height_scale: float
+
+
+def _check_ids(reader: SplitReader, expected: list[str], what: str) -> None:
+    if reader.frame_ids != expected:
+        missing = [f for f in expected if f not in set(reader.frame_ids)]
+        detail = f"frame {missing[0]} is missing" if missing else "frames are in another order"
+        raise StoreError(f"{reader.path}: {what} split {reader.split!r} does not match the frames store: {detail}")
+
+
+def _frame(job: _Job, split: str, index: int) -> dict[str, Any]:
+    fr = StoreReader(job.frames, FRAMES).split(split)
+    mstore = StoreReader(job.masks, MASKS)
+    ms = mstore.split(split)
+    frame_id = fr.frame_ids[index]
+    calib = Calibration.from_array(fr.frame("calib", index))
+    instance = ms.map("instance", index)
+    types = ms.ragged("instances", index, "type")
+    lookup = instance_lookup(types, list(mstore.attrs["classes"]), list(job.classes))  # type: ignore[arg-type]
+    road = ms.map("road", index) if ms.has("road") else None
+    seed = job.seed * 1_000_003 + index
+    no_disparity = False
+    if job.source == "stereo":
+        assert job.disparity is not None
+        ds = StoreReader(job.disparity, DISPARITY).split(split)
+        disparity = ds.map("disparity", index)
+        if disparity.shape != instance.shape:
+            raise StoreError(f"{job.disparity}: frame {frame_id} ({split}) disparity is {disparity.shape} but its "
+                             f"masks in {job.masks} are {instance.shape}")  # fmt: skip
+        no_disparity = not bool((disparity >= job.params.min_disparity).any())
+        cloud = stereo_cloud(disparity, ds.map("confidence", index), instance, lookup, road, calib.P2,
+                             stereo_baseline(calib), job.params, seed)  # fmt: skip
+    else:
+        cloud = lidar_cloud(fr.ragged("lidar", index), lookup[instance], region_mask(instance, road, calib.P2, job.params),
+                            calib.P2, job.params, job.lidar_channel, seed)  # fmt: skip
+    result: dict[str, Any] = {
+        "points": {"values": cloud.values, "kind": cloud.kind}, "plane": cloud.plane,
+        "plane_fallback": np.bool_(cloud.fallback), "counts": cloud.counts(),
+        "_info": {"no_disparity": no_disparity, "fit_points": cloud.fit_points, "inliers": cloud.inliers},
+    }  # fmt: skip
+    if split in job.measure_splits and fr.has("labels"):
+        labels = columns_to_labels(fr.ragged("labels", index, "values"), fr.ragged("labels", index, "type"))
+        gt_plane = fr.frame("plane", index) if fr.has("plane") else None
+        result["_measure"] = frame_measurements(cloud.values, cloud.kind, cloud.plane, cloud.fallback, labels,
+                                                list(job.classes), gt_plane, job.height_scale)  # fmt: skip
+    return result
+
+
+def build_clouds(frames: str | Path, masks: str | Path, out: str | Path, classes: list[str], params: CloudParams,
+                 source: str = "stereo", disparity: str | Path | None = None, lidar_channel: str = "one",
+                 splits: list[str] | None = None, measure_splits: tuple[str, ...] = ("val",), seed: int = 0,
+                 height_scale: float = 1.0, workers: int = 1, shard_bytes: int = DEFAULT_SHARD_BYTES,
+                 attrs: dict[str, Any] | None = None, progress: bool = True) -> dict[str, Any]:  # fmt: skip
+    """Write the clouds of ``classes`` for ``splits`` (default: every split of the frames store that the
+    masks (and disparity) stores hold) to ``out``; returns per-split statistics and, for
+    ``measure_splits``, the measurements of :func:`pipeline.clouds.metrics.summarize`.
+    """
+    from pipeline.clouds.metrics import summarize
+
+    if source not in ("stereo", "lidar"):
+        raise ValueError(f"clouds source must be 'stereo' or 'lidar', got {source!r}")
+    if source == "stereo" and disparity is None:
+        raise ValueError("a stereo cloud needs the disparity store")
+    fstore = StoreReader(frames, FRAMES)
+    mstore = StoreReader(masks, MASKS)
+    dstore = StoreReader(disparity, DISPARITY) if disparity is not None and source == "stereo" else None
+    have = [s for s in fstore.splits if s in mstore.splits and (dstore is None or s in dstore.splits)]
+    chosen = splits or have
+    ids = {}
+    for s in chosen:
+        if s not in have:
+            raise StoreError(f"split {s!r} is not in every input store ({frames}, {masks}, {disparity})")
+        ids[s] = fstore.split_ids[s]
+        _check_ids(mstore.split(s), ids[s], "masks")
+        if dstore is not None:
+            _check_ids(dstore.split(s), ids[s], "disparity")
+    job = _Job(str(frames), str(masks), str(disparity) if dstore is not None else None, tuple(classes), params,
+               source, lidar_channel, seed, tuple(measure_splits), height_scale)  # fmt: skip
+    stats: dict[str, dict[str, Any]] = {s: {"frames": len(v), "points": [], "fallback": 0, "empty_frames": 0,
+                                            "no_disparity_frames": 0, "measure": []} for s, v in ids.items()}  # fmt: skip
+
+    def on_result(split: str, _i: int, r: dict[str, Any]) -> None:
+        st = stats[split]
+        st["points"].append(r["counts"])
+        st["fallback"] += int(r["plane_fallback"])
+        st["empty_frames"] += int(r["counts"][2] == 0)
+        st["no_disparity_frames"] += int(r["_info"]["no_disparity"])
+        if "_measure" in r:
+            st["measure"].append(r["_measure"])
+
+    map_frames(partial(_frame, job), out, CLOUDS, "clouds", ids, workers=workers, shard_bytes=shard_bytes,
+               attrs={"classes": list(classes), "source": source, "masks": str(masks),
+                      "lidar_channel": lidar_channel if source == "lidar" else None,
+                      "params": {k: list(v) if isinstance(v, tuple) else v for k, v in params.__dict__.items()},
+                      **(attrs or {})},
+               progress=progress, on_result=on_result)  # fmt: skip
+    summary: dict[str, Any] = {}
+    for s, st in stats.items():
+        counts = np.array(st["points"], np.int64).reshape(-1, 3)
+        summary[s] = {
+            "frames": st["frames"], "plane_fallback_frames": st["fallback"], "empty_frames": st["empty_frames"],
+            "no_disparity_frames": st["no_disparity_frames"],
+            "mean_points": {k: float(counts[:, i].mean()) if len(counts) else 0.0
+                            for i, k in enumerate(("foreground", "ground", "total"))},
+        }  # fmt: skip
+        if st["measure"]:
+            summary[s]["measurements"] = summarize(st["measure"])
+    return summary

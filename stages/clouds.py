@@ -1,0 +1,96 @@
+"""Stage clouds: the confidence-augmented pseudo-LiDAR cloud of every train and val frame, per class group.
+
+    python -m stages.clouds          # reads params.yaml: clouds, masks.name, profile.stereo_groups, class_groups
+
+For each group of ``profile.stereo_groups``: ``paths.disparity_dir``/<group>.zarr (or, with
+``clouds.source=lidar``, the frames store's LiDAR) and the test-time masks (``masks.store``) ->
+``paths.clouds_dir``/<group>.zarr: foreground points of the group's classes and ground-plane points
+(pipeline/clouds/build.py), planes, counts. Measurements of the val split go to
+``paths.metrics_dir``/clouds.json (top level: the first group; every group under ``groups``); a run with
+``masks=labels`` is marked ``"oracle": true`` there.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from pipeline.clouds.build import CloudParams, build_clouds
+from pipeline.jsonio import to_jsonable, write_json
+from pipeline.store import DISPARITY, FRAMES, MASKS, StoreReader
+from stages.config import (
+    CloudsConfig,
+    MasksConfig,
+    ParamsError,
+    PathsConfig,
+    ProfileConfig,
+    load_section,
+    read_params,
+    stage_parser,
+)
+
+KITTI_IMAGE_WIDTH = 1242  # px; the moderate-box height rule scales with the image width (0.5 synthetic)
+
+
+def cloud_params(cfg: CloudsConfig) -> CloudParams:
+    return CloudParams(
+        min_disparity=cfg.min_disparity, max_depth=cfg.max_depth, x_range=(cfg.x_range[0], cfg.x_range[1]),
+        y_range=(cfg.y_range[0], cfg.y_range[1]), z_range=(cfg.z_range[0], cfg.z_range[1]),
+        ground_tau=cfg.ground_tau, camera_height=cfg.camera_height, region=cfg.region,
+        horizon_margin_px=cfg.horizon_margin_px, prior_band=cfg.prior_band, fit_max_depth=cfg.fit_max_depth,
+        max_fit_points=cfg.max_fit_points, ransac_threshold=cfg.ransac_threshold,
+        ransac_iterations=cfg.ransac_iterations, min_inliers=cfg.min_inliers, max_tilt_deg=cfg.max_tilt_deg,
+    )  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = stage_parser(__doc__ or "").parse_args(argv)
+    params = read_params(args.params)
+    paths = load_section(params, "paths", PathsConfig)
+    profile = load_section(params, "profile", ProfileConfig)
+    masks = load_section(params, "masks", MasksConfig)
+    cfg = load_section(params, "clouds", CloudsConfig)
+    if cfg.source not in ("stereo", "lidar"):
+        raise ParamsError(f"params key 'clouds.source' must be stereo or lidar, got {cfg.source!r}")
+    if not Path(masks.store).exists():
+        raise FileNotFoundError(f"masks={masks.name}: test-time mask store {masks.store} does not exist")
+    cp = cloud_params(cfg)
+    frames = StoreReader(paths.frames, FRAMES)
+    splits = [s for s in ("train", "val", "test") if s in frames.splits]
+    width = frames.split(splits[0]).map_shape[1]
+    out_dir = Path(paths.clouds_dir)
+    shutil.rmtree(out_dir, ignore_errors=True)
+    out_dir.mkdir(parents=True)
+    results: dict[str, Any] = {}
+    for group in profile.stereo_groups:
+        if group not in params["class_groups"]:
+            raise ParamsError(f"class group {group!r} is not in params class_groups {sorted(params['class_groups'])}")
+        classes = list(params["class_groups"][group])
+        disparity = Path(paths.disparity_dir) / f"{group}.zarr"
+        have = set(StoreReader(masks.store, MASKS).splits)
+        if cfg.source == "stereo":
+            have &= set(StoreReader(disparity, DISPARITY).splits)
+        summary = build_clouds(paths.frames, masks.store, out_dir / f"{group}.zarr", classes, cp, source=cfg.source,
+                               disparity=disparity if cfg.source == "stereo" else None,
+                               lidar_channel=cfg.lidar_channel, splits=[s for s in splits if s in have],
+                               seed=int(params["seed"]), height_scale=width / KITTI_IMAGE_WIDTH,
+                               workers=profile.workers, shard_bytes=profile.shard_mb * 2**20,
+                               attrs={"group": group, "masks_name": masks.name, "oracle": masks.oracle})  # fmt: skip
+        val = summary.get("val", {})
+        results[group] = {"classes": classes, **val.get("measurements", {}),
+                          "val": {k: v for k, v in val.items() if k != "measurements"},
+                          "splits": {s: {k: v for k, v in r.items() if k != "measurements"} for s, r in summary.items()}}  # fmt: skip
+    first = profile.stereo_groups[0]
+    write_json(Path(paths.metrics_dir) / "clouds.json",
+               {**results[first], "group": first, "groups": results, "source": cfg.source,
+                "masks": masks.name + (" (oracle: masks from the GT labels)" if masks.oracle else ""),
+                "oracle": masks.oracle})  # fmt: skip
+    keys = ("fg_in_box_fraction", "moderate_boxes_with_10_points", "plane_angle_error_deg", "plane_height_error_m",
+            "plane_fallback_frames")  # fmt: skip
+    print(json.dumps(to_jsonable({g: {k: r.get(k) for k in keys} for g, r in results.items()}), indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+"""Stage export_clouds: every group's clouds as a KITTI object folder for OpenPCDet / mmdetection3d.
+
+    python -m stages.export_clouds   # reads params.yaml: export_clouds.files, profile.stereo_groups
+
+Writes ``paths.export_dir``/<group>/ (layout in pipeline/kitti/export.py): velodyne .bin files with
+(x, y, z, confidence) in the Velodyne frame, ground planes, and the calib/label_2/image_2 files of
+``data.root`` (hard-linked by default), ImageSets.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from pipeline.kitti.export import export_clouds
+from stages.config import (
+    DataConfig,
+    ExportCloudsConfig,
+    PathsConfig,
+    ProfileConfig,
+    load_section,
+    read_params,
+    stage_parser,
+)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = stage_parser(__doc__ or "").parse_args(argv)
+    params = read_params(args.params)
+    paths = load_section(params, "paths", PathsConfig)
+    profile = load_section(params, "profile", ProfileConfig)
+    data = load_section(params, "data", DataConfig)
+    cfg = load_section(params, "export_clouds", ExportCloudsConfig)
+    out = Path(paths.export_dir)
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    summary = {}
+    for group in profile.stereo_groups:
+        summary[group] = export_clouds(Path(paths.clouds_dir) / f"{group}.zarr", paths.frames, data.root, out / group,
+                                       files=cfg.files)  # fmt: skip
+    print(json.dumps(summary, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,166 @@
+"""Cloud construction on the hand-built world: foreground kept, ground plane fitted, background dropped,
+fallbacks counted, the store and its measurements, LiDAR clouds, bad input."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pipeline.clouds.build import CloudParams, build_clouds, lidar_cloud, region_mask, stereo_cloud
+from pipeline.clouds.metrics import enlarge_boxes, frame_measurements, moderate
+from pipeline.geometry.frames import stereo_baseline
+from pipeline.geometry.planes import nominal_plane, plane_angle_deg, plane_distance, plane_height_error
+from pipeline.geometry.points import disparity_to_points
+from pipeline.store import CLOUDS, StoreError, StoreReader
+from tests.clouds.conftest import H, Stores, W, World
+
+PARAMS = CloudParams(camera_height=1.6, min_inliers=50)
+
+
+def _cloud(world: World, params: CloudParams = PARAMS, road: np.ndarray | None = None):
+    lookup = np.array([False, True])  # instance 1 (the car) is foreground
+    return stereo_cloud(world.disparity, world.confidence, world.instance, lookup, road, world.calib.P2,
+                        stereo_baseline(world.calib), params, seed=0)  # fmt: skip
+
+
+def test_region_below_the_horizon_without_objects(world: World) -> None:
+    region = region_mask(world.instance, None, world.calib.P2, PARAMS)
+    assert not region[: int(world.calib.P2[1, 2]) + 1].any() and region[41:].any()
+    assert not region[world.car].any()
+    road = np.zeros((H, W), bool)
+    road[90:] = True
+    assert region_mask(world.instance, road, world.calib.P2, PARAMS).sum() == road.sum()
+    assert region_mask(world.instance, road, world.calib.P2, replace(PARAMS, region="below_horizon")).sum() > road.sum()
+    with pytest.raises(ValueError, match="road map"):
+        region_mask(world.instance, None, world.calib.P2, replace(PARAMS, region="road"))
+    with pytest.raises(ValueError, match="road map"):
+        _cloud(world, replace(PARAMS, region="road"))
+
+
+def test_a_road_map_is_the_fit_region(world: World) -> None:
+    road = np.zeros((H, W), bool)
+    road[60:, 20:140] = True  # the road itself, below the object on it (rows 50-58)
+    with_road = _cloud(world, road=road)
+    assert not with_road.fallback and plane_angle_deg(with_road.plane, world.plane) < 0.2
+    assert with_road.fit_points <= road.sum()
+    nothing = _cloud(world, road=np.zeros((H, W), bool))  # a road map without road: the fit falls back
+    assert nothing.fallback and nothing.fit_points == 0
+
+
+def test_foreground_and_ground_kept_background_dropped(world: World) -> None:
+    cloud = _cloud(world)
+    assert not cloud.fallback
+    assert plane_angle_deg(cloud.plane, world.plane) < 0.2 and plane_height_error(cloud.plane, world.plane) < 0.02
+    fg, ground = cloud.values[cloud.kind == 0], cloud.values[cloud.kind == 1]
+    assert len(fg) == (world.instance == 1).sum()  # every car pixel (in scope, valid disparity)
+    np.testing.assert_allclose(fg[:, 3], 0.95)
+    assert np.abs(plane_distance(ground, world.plane)).max() < PARAMS.ground_tau + 0.02
+    # the road: (almost) every stereo point of it within scope is kept
+    all_pts, _ = disparity_to_points(world.disparity, world.calib.P2, stereo_baseline(world.calib), 1.0, 80.0)
+    on_road = np.abs(plane_distance(all_pts, world.plane)) < 0.05
+    assert len(ground) >= 0.95 * on_road.sum()
+    # the building (z = 30 m) and the object on the road (z = 6 m) are gone
+    assert not (np.isclose(cloud.values[:, 2], 30.0, atol=0.05) & (cloud.values[:, 1] < 1.0)).any()
+    assert not (np.isclose(ground[:, 2], 6.0, atol=0.05) & (plane_distance(ground, world.plane) > 0.3)).any()
+    assert cloud.counts().tolist() == [len(fg), len(ground), len(cloud.values)]
+
+
+def test_scope_and_depth_limits(world: World) -> None:
+    cloud = _cloud(world, replace(PARAMS, z_range=(0.0, 8.0)))
+    assert cloud.values[:, 2].max() <= 8.0 and (cloud.kind == 0).sum() == 0  # the car is at 10.5 m
+    cloud = _cloud(world, replace(PARAMS, max_depth=10.0))
+    assert cloud.values[:, 2].max() <= 10.0 + 0.01
+
+
+def test_no_disparity_falls_back_to_the_nominal_plane(world: World) -> None:
+    world.disparity[:] = 0
+    cloud = _cloud(world)
+    assert cloud.fallback and cloud.plane.tolist() == nominal_plane(1.6).tolist()
+    assert len(cloud.values) == 0 and cloud.counts().tolist() == [0, 0, 0]
+
+
+def test_a_tilted_fit_falls_back(world: World) -> None:
+    cloud = _cloud(world, replace(PARAMS, max_tilt_deg=1.0))  # the world's road is tilted 2 degrees
+    assert cloud.fallback and cloud.plane.tolist() == nominal_plane(1.6).tolist()
+
+
+def test_lidar_cloud(world: World) -> None:
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(-3, 3, 400), np.full(400, 1.6), rng.uniform(5, 10, 400), rng.uniform(0, 1, 400)])
+    behind = np.array([[0.0, 1.6, -5.0, 0.5]])
+    car = np.array([[0.0, 0.0, 10.5, 0.9]])  # projects into the car's pixels
+    scan = np.vstack([pts, behind, car]).astype(np.float32)
+    flat = nominal_plane(1.6)
+    params = replace(PARAMS, min_inliers=20)
+    region = region_mask(world.instance, None, world.calib.P2, params)
+    one = lidar_cloud(scan, world.instance == 1, region, world.calib.P2, params, "one")
+    refl = lidar_cloud(scan, world.instance == 1, region, world.calib.P2, params, "reflectance")
+    assert not one.fallback and plane_height_error(one.plane, flat) < 0.02
+    assert (one.values[:, 3] == 1).all() and (one.kind == 0).sum() == 1
+    assert (refl.values[refl.kind == 0, 3] == np.float32(0.9)).all()
+    assert (one.values[:, 2] > 0).all()
+    with pytest.raises(ValueError, match="lidar channel"):
+        lidar_cloud(scan, world.instance == 1, region, world.calib.P2, params, "intensity")
+
+
+def test_frame_measurements_by_hand(world: World) -> None:
+    boxes = world.labels.boxes()
+    big = enlarge_boxes(boxes, 0.5)
+    np.testing.assert_allclose(big[0, :3], boxes[0, :3] + 1.0)
+    assert big[0, 4] == pytest.approx(boxes[0, 4] + 0.5)
+    assert moderate(world.labels, 1.0).tolist() == [False]  # 14 px tall < 25 px
+    assert moderate(world.labels, 0.5).tolist() == [True]  # 14 px >= 12.5 px
+    values = np.array([[0.0, 0.0, 11.0, 1], [1.5, 0.0, 11.0, 1], [9.0, 0.0, 11.0, 1]], np.float32)  # in, margin, out
+    m = frame_measurements(values, np.zeros(3, np.uint8), world.plane, False, world.labels, ["Car"], world.plane, 0.5,
+                           min_points=1)  # fmt: skip
+    assert m["fg_points"] == 3 and m["fg_in_box"] == 2 and m["moderate_boxes"] == 1 and m["moderate_boxes_ok"] == 1
+    assert m["angle_deg"] == pytest.approx(0.0) and m["height_m"] == pytest.approx(0.0)
+    m = frame_measurements(values, np.zeros(3, np.uint8), world.plane, False, world.labels, ["Pedestrian"], None)
+    assert m["fg_in_box"] == 0 and m["moderate_boxes"] == 0 and "angle_deg" not in m
+
+
+def test_store_and_measurements(stores: Stores) -> None:
+    out = stores.frames.parent / "clouds.zarr"
+    summary = build_clouds(stores.frames, stores.masks, out, ["Car"], PARAMS, disparity=stores.disparity,
+                           height_scale=0.5, progress=False)  # fmt: skip
+    assert summary["train"]["plane_fallback_frames"] == 1 and summary["train"]["no_disparity_frames"] == 1
+    assert summary["train"]["empty_frames"] == 1
+    m = summary["val"]["measurements"]
+    assert m["fg_in_box_fraction"] == pytest.approx(1.0) and m["moderate_boxes_with_10_points"] == pytest.approx(1.0)
+    assert m["plane_angle_error_deg"]["mean"] < 0.2 and m["plane_fallback_frames"] == 0
+    store = StoreReader(out, CLOUDS)
+    assert store.attrs["classes"] == ["Car"] and store.attrs["source"] == "stereo"
+    val = store.split("val")
+    counts = val.frame("counts", 0)
+    kind = val.ragged("points", 0, "kind")
+    assert counts.tolist() == [int((kind == 0).sum()), int((kind == 1).sum()), len(kind)] and counts[0] > 0
+    assert not bool(val.frame("plane_fallback", 0)) and bool(store.split("train").frame("plane_fallback", 1))
+    assert len(store.split("train").ragged("points", 1)) == 0
+    # a cloud of the pedestrian group of the same frames has ground points only
+    ped = build_clouds(stores.frames, stores.masks, out, ["Pedestrian"], PARAMS, disparity=stores.disparity,
+                       progress=False)  # fmt: skip
+    assert ped["val"]["mean_points"]["foreground"] == 0 and ped["val"]["mean_points"]["ground"] > 0
+
+
+def test_lidar_store(stores: Stores) -> None:
+    out = stores.frames.parent / "lidar.zarr"
+    summary = build_clouds(stores.frames, stores.masks, out, ["Car"], PARAMS, source="lidar", lidar_channel="one",
+                           progress=False)  # fmt: skip
+    assert summary["train"]["frames"] == 2 and StoreReader(out, CLOUDS).attrs["source"] == "lidar"
+    with pytest.raises(ValueError, match="disparity store"):
+        build_clouds(stores.frames, stores.masks, out, ["Car"], PARAMS, source="stereo", progress=False)
+
+
+def test_mismatched_stores_name_the_store_and_frame(stores: Stores, tmp_path) -> None:
+    from pipeline.store import DISPARITY, StoreWriter
+
+    bad = tmp_path / "bad_disp.zarr"
+    with StoreWriter(bad, DISPARITY, producer="test") as ds:
+        for split, frames in {"train": ["000000", "000009"], "val": ["000002"]}.items():
+            w = ds.split(split, frames, map_shape=(H, W))
+            for i in range(len(frames)):
+                w.write(i, disparity=np.zeros((H, W), np.float32), confidence=np.zeros((H, W), np.float32), seconds=0.0)
+    with pytest.raises(StoreError, match=r"bad_disp.zarr: disparity split 'train' .*frame 000001 is missing"):
+        build_clouds(stores.frames, stores.masks, tmp_path / "c.zarr", ["Car"], PARAMS, disparity=bad, progress=False)
