@@ -111,10 +111,12 @@ CATALOGUE: tuple[BadInput, ...] = (
     BadInput("detector trained with the confidence channel fed clouds without it",
              "DetectorInputError `... trained with the 4th point channel ...`",
              ("tests/detector/test_detector_stages.py::test_confidence_model_refuses_clouds_without_confidence",)),
-    BadInput("training frame with no GT boxes (detector)",
-             "no error, a documented fallback: the frame trains as all background (finite RPN loss; RCNN loss 0 "
-             "without proposals or GT boxes)",
-             ("tests/detector/test_detector_parts.py::test_rpn_and_rcnn_losses_and_detection_on_a_tiny_net",)),
+    BadInput("frame with no GT boxes",
+             "no error, documented behaviour: in detector training it is all background (finite RPN loss; RCNN loss 0 "
+             "without proposals or GT boxes); in evaluation its detections are false positives, and a split without "
+             "any GT gives AP 0 with n_valid_gt 0",
+             ("tests/detector/test_detector_parts.py::test_rpn_and_rcnn_losses_and_detection_on_a_tiny_net",
+              "tests/eval_kitti/test_kitti_rules.py::test_empty_frames")),
     BadInput("params of the wrong type", "ParamsError `params key 'profile.workers' does not match ProfileConfig: "
              "... 'many' ...`", ("tests/test_config.py::test_unknown_key_and_wrong_type_name_the_key",)),
     BadInput("unknown param key", "ParamsError `params key 'profile.worker' ... not in ...`",
