@@ -307,10 +307,6 @@ stereo_eval:
   gt: sparse
   far_depth: 20.0
   confidence_bin: 0.05
-segment:
-  min_area: 10
-export_clouds:
-  files: hardlink
   d1_abs_px: 3.0
   d1_rel: 0.05
   distance_bands:
@@ -326,3 +322,7 @@ export_clouds:
     speckle_window_size: 100
     speckle_range: 2
     mode: sgbm
+segment:
+  min_area: 10
+export_clouds:
+  files: hardlink

@@ -68,15 +68,6 @@ stereo_eval:
   gt: sparse
   far_depth: 20.0         # metres; the paper's "foreground > 20 m" subset
   confidence_bin: 0.05    # width of the confidence bins of the paper's Fig. 5
-
-# Learned test-time masks (stage segment@learned): instances are the connected components of each
-# predicted class; smaller ones are dropped. Network size and schedule: profile.seg.
-segment:
-  min_area: 10            # pixels
-
-# KITTI-layout export of the clouds (stage export_clouds): calib/label_2/image_2 come from data.root.
-export_clouds:
-  files: hardlink         # hardlink (copy across file systems) | symlink | copy
   d1_abs_px: 3.0          # KITTI 2015 D1: an outlier's error exceeds both 3 px and 5 % of the GT disparity
   d1_rel: 0.05
   distance_bands: [20.0, 40.0]   # metres: the confidence analysis per band 0-20, 20-40, 40+ m
@@ -93,3 +84,12 @@ export_clouds:
     speckle_window_size: 100
     speckle_range: 2
     mode: sgbm
+
+# Learned test-time masks (stage segment@learned): instances are the connected components of each
+# predicted class; smaller ones are dropped. Network size and schedule: profile.seg.
+segment:
+  min_area: 10            # pixels
+
+# KITTI-layout export of the clouds (stage export_clouds): calib/label_2/image_2 come from data.root.
+export_clouds:
+  files: hardlink         # hardlink (copy across file systems) | symlink | copy
