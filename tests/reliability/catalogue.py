@@ -84,7 +84,24 @@ CATALOGUE: tuple[BadInput, ...] = (
              (_B + "test_unknown_split_of_a_store",)),
     BadInput("disparity map of the wrong shape (larger than the images, unlike its confidence map, extra channels)",
              "StoreError `frame F: map disparity 9x12 exceeds the store's (8, 9)` / `map confidence is 7x9 but other "
-             "maps of the frame are (8, 9)` / `must be (H, W)`", (_B + "test_disparity_map_of_the_wrong_shape",)),
+             "maps of the frame are (8, 9)` / `must be (H, W)`; read by stage clouds: StoreError `STORE: frame F (val) "
+             "disparity is (8, 9) but its masks in MASKS are (8, 10)`",
+             (_B + "test_disparity_map_of_the_wrong_shape",
+              _B + "test_disparity_map_unlike_its_frames_masks_is_refused_by_the_clouds")),
+    BadInput("disparity or masks store whose frames are not the frames store's",
+             "StoreError `STORE: disparity split 'train' does not match the frames store: frame F is missing`",
+             ("tests/clouds/test_clouds_build.py::test_mismatched_stores_name_the_store_and_frame",)),
+    BadInput("empty cloud (no valid disparity, no point kept)",
+             "no error, a documented, counted fallback: the nominal ground plane, 0 points, counted in clouds.json "
+             "(`no_disparity_frames`, `plane_fallback_frames`, `empty_frames`); exported as an empty scan",
+             ("tests/clouds/test_clouds_build.py::test_no_disparity_falls_back_to_the_nominal_plane",
+              "tests/clouds/test_clouds_build.py::test_store_and_measurements", "tests/clouds/test_export.py::test_round_trip")),
+    BadInput("external label map of another size, or with ids outside the Cityscapes train-id table",
+             "KittiFormatError `frame F: FILE: label map is 40x60 but the left image is 40x61` / `ids [30] outside "
+             "the Cityscapes train-id table`", ("tests/masks/test_external_masks.py::test_bad_label_maps_name_the_file_and_frame",)),
+    BadInput("export of clouds whose KITTI root lacks a frame's file",
+             "FileNotFoundError `.../image_2/F.png: missing in the source KITTI root` (nothing exported)",
+             ("tests/clouds/test_export.py::test_missing_source_file_is_named",)),
     BadInput("corrupt (truncated) checkpoint or model file",
              "CheckpointError `FILE: cannot be read ...` (nothing loaded)",
              ("tests/train/test_train_checkpoint.py::test_truncated_file_is_an_error_naming_it",

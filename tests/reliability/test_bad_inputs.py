@@ -160,3 +160,27 @@ def test_missing_params_file_and_a_bad_seed(tmp_path: Path) -> None:
     for bad in (-1, "0", 1.5, True):
         with pytest.raises(ParamsError, match=r"'seed' must be a non-negative integer"):
             read_seed({**params, "seed": bad})
+
+
+def test_disparity_map_unlike_its_frames_masks_is_refused_by_the_clouds(tmp_path: Path, kitti_calib: Calibration) -> None:
+    """A disparity store written for other image sizes: stage clouds names the store, frame and both shapes."""
+    from pipeline.clouds.build import CloudParams, build_clouds
+    from pipeline.store import MASKS
+
+    h, w = 8, 10
+    with StoreWriter(tmp_path / "frames.zarr", FRAMES, producer="ingest", attrs={"classes": ["Car"]}) as st:
+        st.split("val", ["000004"], map_shape=(h, w)).write(
+            0, left=np.zeros((h, w, 3), np.uint8), right=np.zeros((h, w, 3), np.uint8), calib=kitti_calib.as_array(),
+            lidar=np.ones((2, 4), np.float32))  # fmt: skip
+    with StoreWriter(tmp_path / "masks.zarr", MASKS, producer="mask_gt", attrs={"classes": ["Car"]}) as st:
+        st.split("val", ["000004"], map_shape=(h, w)).write(
+            0, instance=np.zeros((h, w), np.uint16),
+            instances={"type": np.zeros(0, np.uint8), "label_index": np.zeros(0, np.int32), "score": np.zeros(0)})
+    with StoreWriter(tmp_path / "car.zarr", DISPARITY, producer="infer_stereo") as st:
+        st.split("val", ["000004"], map_shape=(h, w)).write(
+            0, disparity=np.ones((h, w - 1), np.float32), confidence=np.ones((h, w - 1), np.float32), seconds=0.1)
+    with pytest.raises(StoreError, match=r"car\.zarr: frame 000004 \(val\) disparity is \(8, 9\) but its masks in "
+                                         r".*masks\.zarr are \(8, 10\)"):  # fmt: skip
+        build_clouds(tmp_path / "frames.zarr", tmp_path / "masks.zarr", tmp_path / "clouds.zarr", ["Car"],
+                     CloudParams(), disparity=tmp_path / "car.zarr", progress=False)  # fmt: skip
+    assert not (tmp_path / "clouds.zarr").exists()
