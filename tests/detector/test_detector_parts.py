@@ -231,7 +231,7 @@ def test_rpn_and_rcnn_losses_and_detection_on_a_tiny_net() -> None:
     # no proposal and no GT box in the batch: a zero loss, no crash
     empty = RCNNPhase(model.rpn, model.rcnn, ProposalConfig(split_depth=0.0, max_depth=0.0), TargetConfig())
     none = rcnn_loss(empty.train(), collate([samples[1]]))
-    assert float(none["total"]) == 0.0
+    assert float(torch.as_tensor(none["total"]).detach()) == 0.0
     model.eval()
     res = detect_batch(model.rpn, model.rcnn, batch["points"], batch["raw"], DetectConfig(score_threshold=0.0))
     assert len(res) == 2 and all(r["boxes"].shape[1] == 7 and len(r["score"]) == len(r["boxes"]) for r in res)

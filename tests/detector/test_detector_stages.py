@@ -130,3 +130,43 @@ def test_a_checkpoint_of_another_model_is_refused(workdir: Path, tmp_path: Path)
 
     with pytest.raises(CheckpointError, match="not a PointRCNN"):
         load_detector(other)
+
+
+@pytest.mark.slow
+def test_training_killed_after_the_rpn_resumes_to_the_same_model(workdir: Path, tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import torch
+
+    def run(params: dict[str, Any], name: str, kill_when: Path | None = None) -> Path:
+        params["paths"]["detector_models"] = str(tmp_path / name)
+        params["paths"]["checkpoints_dir"] = str(tmp_path / "ckpt")
+        params["paths"]["logs_dir"] = str(tmp_path / f"logs_{name}")
+        file = tmp_path / f"{name}.yaml"
+        file.write_text(yaml.safe_dump(params))
+        cmd = [sys.executable, "-m", "stages.train_detector", "--group", "car", "--params", str(file)]
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        if kill_when is not None:
+            while proc.poll() is None and not kill_when.exists():
+                time.sleep(0.05)
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+            proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err.decode()[-3000:]
+        return tmp_path / name / "car.pt"
+
+    params = _params(workdir)
+    params["profile"]["detector"]["rpn"]["epochs"] = 2
+    clean = run(json.loads(json.dumps(params)), "clean")
+    resumed = run(
+        json.loads(json.dumps(params)), "resumed", kill_when=tmp_path / "ckpt" / "detector_car" / "rpn" / "last.pt"
+    )
+    a = torch.load(clean, weights_only=False)["state_dict"]
+    b = torch.load(resumed, weights_only=False)["state_dict"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
