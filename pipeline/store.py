@@ -374,6 +374,12 @@ def _remove_stale_temporaries(path: Path) -> None:
             pass  # a live process of another user
 
 
+def replace_dir(src: str | Path, dst: str | Path) -> None:
+    """Move the complete directory ``src`` to ``dst``, replacing an existing ``dst`` (for a stage whose
+    output is a folder of stores: build it at a temporary path, then call this)."""
+    _replace_dir(Path(src), Path(dst))
+
+
 def _replace_dir(src: Path, dst: Path) -> None:
     """Move directory ``src`` to ``dst``, replacing an existing ``dst`` only once ``src`` is complete."""
     old = dst.parent / f".{dst.name}.old-{os.getpid()}"

@@ -19,7 +19,7 @@ from typing import Any
 
 from pipeline.clouds.build import CloudParams, build_clouds
 from pipeline.jsonio import to_jsonable, write_json
-from pipeline.store import DISPARITY, FRAMES, MASKS, StoreReader
+from pipeline.store import DISPARITY, FRAMES, MASKS, StoreReader, replace_dir
 from stages.config import (
     CloudsConfig,
     MasksConfig,
@@ -61,8 +61,9 @@ def main(argv: list[str] | None = None) -> None:
     splits = [s for s in ("train", "val", "test") if s in frames.splits]
     width = frames.split(splits[0]).map_shape[1]
     out_dir = Path(paths.clouds_dir)
-    shutil.rmtree(out_dir, ignore_errors=True)
-    out_dir.mkdir(parents=True)
+    staging = out_dir.with_name(f".{out_dir.name}.tmp")  # every group's store, swapped in whole at the end
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
     results: dict[str, Any] = {}
     for group in profile.stereo_groups:
         if group not in params["class_groups"]:
@@ -72,7 +73,7 @@ def main(argv: list[str] | None = None) -> None:
         have = set(StoreReader(masks.store, MASKS).splits)
         if cfg.source == "stereo":
             have &= set(StoreReader(disparity, DISPARITY).splits)
-        summary = build_clouds(paths.frames, masks.store, out_dir / f"{group}.zarr", classes, cp, source=cfg.source,
+        summary = build_clouds(paths.frames, masks.store, staging / f"{group}.zarr", classes, cp, source=cfg.source,
                                disparity=disparity if cfg.source == "stereo" else None,
                                lidar_channel=cfg.lidar_channel, splits=[s for s in splits if s in have],
                                seed=int(params["seed"]), height_scale=width / KITTI_IMAGE_WIDTH,
@@ -82,6 +83,7 @@ def main(argv: list[str] | None = None) -> None:
         results[group] = {"classes": classes, **val.get("measurements", {}),
                           "val": {k: v for k, v in val.items() if k != "measurements"},
                           "splits": {s: {k: v for k, v in r.items() if k != "measurements"} for s, r in summary.items()}}  # fmt: skip
+    replace_dir(staging, out_dir)  # a failed or killed run leaves the previous clouds (or none)
     first = profile.stereo_groups[0]
     write_json(Path(paths.metrics_dir) / "clouds.json",
                {**results[first], "group": first, "groups": results, "source": cfg.source,

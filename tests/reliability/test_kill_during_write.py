@@ -12,7 +12,7 @@ import yaml
 
 from pipeline.stereo.model import HD3Stereo, StereoNetConfig
 from pipeline.stereo.persist import save_stereo_model
-from pipeline.store import DEPTH_GT, DISPARITY, FRAMES, MASKS, StoreReader, StoreSchema
+from pipeline.store import CLOUDS, DEPTH_GT, DISPARITY, FRAMES, MASKS, StoreReader, StoreSchema
 from stages import synthesize
 from stages.compose_params import compose
 from tests.reliability.killing import fingerprint, kill_mid_write, temporaries
@@ -28,7 +28,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> Path:
     params["paths"].update(synthetic_root=str(root / "raw"), frames=str(root / "frames.zarr"),
                            depth_gt=str(root / "depth_gt.zarr"), masks_gt=str(root / "masks_gt.zarr"), metrics_dir=str(root / "metrics"),
                            disparity_dir=str(root / "disparity"), stereo_models=str(root / "models"),
-                           plots_dir=str(root / "plots"))  # fmt: skip
+                           plots_dir=str(root / "plots"), clouds_dir=str(root / "clouds"))  # fmt: skip
     params["data"]["root"] = str(root / "raw")
     params["masks"].update(name="labels", store=str(root / "masks_gt.zarr"), run_segment=[], run_external=[])
     (root / "params.yaml").write_text(yaml.safe_dump(params))
@@ -83,10 +83,24 @@ def test_mask_gt_killed_mid_write(world: Path) -> None:
     check_kill_and_rerun("stages.mask_gt", world / "params.yaml", world / "masks_gt.zarr", MASKS)
 
 
+def _stereo_model(world: Path) -> None:
+    net = StereoNetConfig(width=0.125, split=True, corr_range=(4, 4, 4), tree_levels=(1,) * 7)
+    save_stereo_model(world / "models" / "car.pt", HD3Stereo(net), net, {})  # untrained: the output's content is moot
+
+
 def test_infer_stereo_killed_mid_write(world: Path) -> None:
     """infer_stereo assembles every group's store in a staging folder and swaps the folder in whole."""
     _upstream(world, "stages.ingest", "stages.depth_gt", "stages.mask_gt")
-    net = StereoNetConfig(width=0.125, split=True, corr_range=(4, 4, 4), tree_levels=(1,) * 7)
-    save_stereo_model(world / "models" / "car.pt", HD3Stereo(net), net, {})  # untrained: the output's content is moot
+    _stereo_model(world)
     check_kill_and_rerun("stages.infer_stereo", world / "params.yaml", world / "disparity", DISPARITY, store="car.zarr",
                          staging=world / ".disparity.tmp")  # fmt: skip
+
+
+def test_clouds_killed_mid_write(world: Path) -> None:
+    """clouds, like infer_stereo, builds its folder of group stores in a staging folder."""
+    _upstream(world, "stages.ingest", "stages.depth_gt", "stages.mask_gt")
+    if not (world / "disparity").exists():
+        _stereo_model(world)
+        importlib.import_module("stages.infer_stereo").main(["--params", str(world / "params.yaml")])
+    check_kill_and_rerun("stages.clouds", world / "params.yaml", world / "clouds", CLOUDS, store="car.zarr",
+                         staging=world / ".clouds.tmp")  # fmt: skip
