@@ -608,3 +608,57 @@ stages:
           cache: false
           x: recall
           y: 3d_moderate_loose
+
+  submission:
+    cmd: python -m stages.submission
+    deps:
+      - ${paths.frames}
+      - ${paths.detection_results}
+      - pipeline/__init__.py
+      - pipeline/kitti/__init__.py
+      - pipeline/kitti/errors.py
+      - pipeline/kitti/labels.py
+      - pipeline/kitti/submission.py
+      - pipeline/store.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - stages/__init__.py
+      - stages/config.py
+      - stages/submission.py
+    params:
+      - data.name
+      - submission
+    outs:
+      - ${submission.dir}
+
+  report:
+    cmd: python -m stages.report
+    deps:
+      - ${paths.metrics_dir}/stereo.json
+      - ${paths.metrics_dir}/detection.json
+      - ${paths.plots_dir}/stereo
+      - ${paths.plots_dir}/detection
+      - pipeline/__init__.py
+      - pipeline/report/__init__.py
+      - pipeline/report/experiments.py
+      - pipeline/report/figures.py
+      - pipeline/report/paper.py
+      - pipeline/report/tables.py
+      - pipeline/report/write.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - stages/__init__.py
+      - stages/config.py
+      - stages/report.py
+    params:
+      - seed
+      - data.name
+      - profile.name
+      - masks.name
+      - stereo.model.split
+      - stereo.loss.alpha
+      - detector.use_confidence
+      - report
+    outs:
+      - ${report.dir}:
+          cache: false

@@ -326,3 +326,8 @@ segment:
   min_area: 10
 export_clouds:
   files: hardlink
+submission:
+  name: cg_stereo
+  dir: data/submission
+report:
+  dir: data/report

@@ -93,3 +93,14 @@ segment:
 # KITTI-layout export of the clouds (stage export_clouds): calib/label_2/image_2 come from data.root.
 export_clouds:
   files: hardlink         # hardlink (copy across file systems) | symlink | copy
+
+# KITTI test-server archive (stage submission): the test split's result files, validated, zipped as
+# <dir>/<name>.zip; without a test split the stage writes only a note saying so.
+submission:
+  name: cg_stereo
+  dir: data/submission
+
+# The paper-layout tables and figures of this run (stage report; `cg-stereo-report --all-experiments`
+# for every experiment of `dvc exp show`).
+report:
+  dir: data/report

@@ -88,6 +88,10 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
     assert 0 <= det["ap"]["Car"]["loose"]["3d"]["R40"]["moderate"] <= 100
     assert det["seconds_per_frame"]["car_val"] > 0
     assert (data / "plots/detection/pr_Car.json").is_file()
+    # the report of the run, and the submission stage's note (the tiny data has no test split)
+    report = (data / "report/report.md").read_text()
+    assert "Table IV" in report and (data / "report/fig5_confidence_car.png").is_file()
+    assert (data / "submission/NO_TEST_SPLIT.txt").is_file()
 
 
 def test_second_repro_runs_nothing(project: Path) -> None:
