@@ -1,0 +1,89 @@
+"""The ablation rows of conf/ablation (the paper's Tables IV and V) and the stages each one re-runs.
+
+Fast: composes params (Hydra, as `dvc exp run -S ablation=<row>` does) and resolves dvc.yaml; no DVC run.
+tests/pipeline/test_smoke_pipeline.py checks the same prediction against `dvc status` on a real run.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from stages.compose_params import compose
+from tests.stage_params import ROOT, resolve_stages, stages_reached
+
+ROWS = sorted(p.stem for p in (ROOT / "conf/ablation").glob("*.yaml"))
+UPSTREAM = {"synthesize", "ingest", "depth_gt", "mask_gt"}  # the data: no ablation row touches it
+EXPECTED = {
+    "none": set(),  # the default composition itself (Table IV's full row, Table V's estimated masks)
+    "hd3_baseline": {"train_stereo@car", "train_detector@car", "report"},
+    "split_depth": {"train_stereo@car", "train_detector@car", "report"},
+    "split_depth_pc": {"train_detector@car", "report"},  # the default stereo; only the confidence channel goes
+    "labelled_masks": {"infer_stereo", "clouds", "report"},  # stereo models train on GT masks either way
+}
+
+
+@cache
+def _params(*overrides: str) -> dict[str, Any]:
+    return yaml.safe_load(compose(list(overrides)))
+
+
+def test_every_row_of_tables_iv_and_v_has_a_file() -> None:
+    assert set(ROWS) == set(EXPECTED)
+
+
+@pytest.mark.parametrize("row", ROWS)
+def test_row_reaches_the_stages_of_its_overrides(row: str) -> None:
+    reached = stages_reached(_params(), _params(f"ablation={row}"))
+    assert not reached & UPSTREAM, reached
+    assert reached == EXPECTED[row]
+    if row != "none":
+        assert reached, f"ablation={row} changes no stage's params: it would re-run nothing"
+
+
+def test_rows_set_the_paper_settings() -> None:
+    rows = {row: _params(f"ablation={row}") for row in ROWS}
+    table = {row: (p["stereo"]["model"]["split"], p["stereo"]["loss"]["alpha"] > 0, p["detector"]["use_confidence"],
+                   p["masks"]["name"]) for row, p in rows.items()}  # fmt: skip
+    assert table["hd3_baseline"] == (False, False, False, "learned")
+    assert table["split_depth"] == (True, False, False, "learned")
+    assert table["split_depth_pc"] == (True, True, False, "learned")
+    assert table["none"] == (True, True, True, "learned")
+    assert table["labelled_masks"] == (True, True, True, "labels")
+    # labelled masks: the segmentation stage is gone (nothing to predict), the oracle store is mask_gt's
+    assert "segment@learned" in resolve_stages(rows["none"]) and "segment@learned" not in resolve_stages(
+        rows["labelled_masks"]
+    )
+    assert rows["labelled_masks"]["masks"]["store"] == rows["none"]["paths"]["masks_gt"]
+
+
+def test_rows_compose_with_a_profile_and_a_seed() -> None:
+    """`-S profile=tiny -S ablation=<row> -S seed=<n>`: the row's reach is the same on another profile, and a
+    seed reaches every training stage (so the seeds of a row tell its spread)."""
+    for row in ROWS:
+        assert stages_reached(_params("profile=tiny"), _params("profile=tiny", f"ablation={row}")) == EXPECTED[row]
+    seeded = stages_reached(_params("ablation=hd3_baseline"), _params("ablation=hd3_baseline", "seed=1"))
+    assert {"train_stereo@car", "train_seg", "train_detector@car"} <= seeded and not seeded & UPSTREAM
+
+
+def test_stages_reached_on_a_hand_made_graph(tmp_path: Path) -> None:
+    dvc_yaml = tmp_path / "dvc.yaml"
+    dvc_yaml.write_text(yaml.safe_dump({"stages": {
+        "a": {"cmd": "python -m stages.a", "deps": ["${paths.x}"], "params": ["s.k"], "outs": ["out_a"]},
+        "b": {"foreach": "${groups}", "do": {"cmd": "python -m stages.b --g ${item}", "params": ["t", "c.${item}"],
+                                             "outs": ["out_${item}"]}},
+        "c": {"cmd": "python -m stages.c", "params": ["s"], "outs": [{"out_c": {"cache": False}}]},
+    }}))  # fmt: skip
+    base = {"paths": {"x": "in"}, "s": {"k": 1, "j": 2}, "t": 0, "c": {"u": 1, "v": 1}, "groups": ["u"]}
+    assert stages_reached(base, base, dvc_yaml) == set()
+    assert stages_reached(base, {**base, "s": {"k": 1, "j": 3}}, dvc_yaml) == {"c"}  # a whole section
+    assert stages_reached(base, {**base, "s": {"k": 2, "j": 2}}, dvc_yaml) == {"a", "c"}  # a dotted key
+    assert stages_reached(base, {**base, "c": {"u": 1, "v": 2}}, dvc_yaml) == set()  # only c.u is b@u's
+    assert stages_reached(base, {**base, "c": {"u": 2, "v": 1}}, dvc_yaml) == {"b@u"}
+    assert stages_reached(base, {**base, "groups": ["u", "v"]}, dvc_yaml) == {"b@v"}  # a new foreach item
+    assert stages_reached(base, {**base, "groups": []}, dvc_yaml) == set()  # a stage that went away
+    assert stages_reached(base, {**base, "paths": {"x": "other"}}, dvc_yaml) == {"a"}  # a dependency's path
