@@ -638,13 +638,23 @@ stages:
       - ${paths.metrics_dir}/detection.json
       - ${paths.plots_dir}/stereo
       - ${paths.plots_dir}/detection
+      - ${paths.frames}
+      - ${paths.clouds_dir}
+      - ${paths.detections_dir}
       - pipeline/__init__.py
+      - pipeline/geometry/__init__.py
+      - pipeline/geometry/boxes.py
+      - pipeline/geometry/calibration.py
+      - pipeline/geometry/frames.py
+      - pipeline/geometry/points.py
       - pipeline/report/__init__.py
       - pipeline/report/experiments.py
       - pipeline/report/figures.py
       - pipeline/report/paper.py
+      - pipeline/report/scenes.py
       - pipeline/report/tables.py
       - pipeline/report/write.py
+      - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
       - stages/__init__.py
@@ -658,6 +668,8 @@ stages:
       - stereo.model.split
       - stereo.loss.alpha
       - detector.use_confidence
+      - profile.stereo_groups
+      - class_groups
       - report
     outs:
       - ${report.dir}:

@@ -331,3 +331,4 @@ submission:
   dir: data/submission
 report:
   dir: data/report
+  bev_frames: 2

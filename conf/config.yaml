@@ -104,3 +104,4 @@ submission:
 # for every experiment of `dvc exp show`).
 report:
   dir: data/report
+  bev_frames: 2           # val frames per class group drawn in bird's-eye view (GT red, detections green)

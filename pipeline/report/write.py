@@ -17,6 +17,7 @@ from typing import Any
 
 from pipeline.report.experiments import Experiment
 from pipeline.report.figures import confidence_boxplot, pr_curves
+from pipeline.report.scenes import SceneInputs, scene_figures
 from pipeline.report.tables import build_tables, params_frame
 
 
@@ -50,9 +51,10 @@ def _pr_inputs(exp: Experiment, plots_dir: Path | None) -> dict[str, tuple[Any, 
 
 
 def write_report(exps: Sequence[Experiment], out_dir: str | Path, figures_of: Experiment | None = None,
-                 plots_dir: str | Path | None = None) -> dict[str, Any]:  # fmt: skip
+                 plots_dir: str | Path | None = None, scenes: SceneInputs | None = None) -> dict[str, Any]:  # fmt: skip
     """Write the report of ``exps`` into ``out_dir`` (replaced); figures of ``figures_of`` (default the first
-    experiment), reading plot files from ``plots_dir`` where its metrics lack them. Returns a summary."""
+    experiment), reading plot files from ``plots_dir`` where its metrics lack them, and the per-frame figures
+    (BEV views, the depth comparison) from the stores of ``scenes``. Returns a summary."""
     out = Path(out_dir)
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
@@ -82,6 +84,10 @@ def write_report(exps: Sequence[Experiment], out_dir: str | Path, figures_of: Ex
             name = f"pr_{cls}.png"
             if pr_curves(cls, curves, rows, out / name):
                 figures.append(name)
+    if scenes is not None:
+        more, why = scene_figures(scenes, out)
+        figures += more
+        summary["skipped"].update(why)
     if not any(f.startswith("fig5") for f in figures):
         summary["skipped"]["fig5"] = "no confidence bins (stereo.json or plots) with pixels"
     if not any(f.startswith("pr_") for f in figures):
@@ -89,6 +95,7 @@ def write_report(exps: Sequence[Experiment], out_dir: str | Path, figures_of: Ex
     summary["figures"] = figures
     md += ["### Figures", ""]
     md += [f"![{f}]({f})" for f in figures] or ["None available."]
-    md += [f"- skipped {k}: {v}" for k, v in summary["skipped"].items() if k in ("fig5", "pr_curves")]
+    md += [f"- skipped {k}: {v}" for k, v in summary["skipped"].items()
+           if k in ("fig5", "pr_curves") or k.startswith(("bev", "fig1"))]  # fmt: skip
     (out / "report.md").write_text("\n".join(md).rstrip() + "\n")
     return summary

@@ -7,6 +7,7 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+import yaml
 
 from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import stereo_baseline
@@ -196,3 +197,28 @@ def test_car_points_are_the_masked_pixels_back_projected(stores: Path) -> None:
     assert np.all(np.abs(pts[:, 0]) < 0.6) and np.all((pts[:, 1] > 0.4) & (pts[:, 1] < 1.5))
     with pytest.raises(ValueError, match="differ in shape"):
         car_points(disparity[:10], car.astype(np.uint16), 1, calib)
+
+
+def test_report_stage_draws_the_bev_views_and_with_a_second_disparity_fig1(stores: Path, tmp_path: Path) -> None:
+    from stages import report as report_stage
+    from tests.report.test_report_tables import params
+
+    p = params("none", 0)
+    p["paths"] = {k: str(tmp_path / k) for k in ("synthetic_root", "depth_gt", "models_dir", "logs_dir", "plots_dir",
+                                                 "stereo_models", "checkpoints_dir", "metrics_dir")}  # fmt: skip
+    p["paths"].update(frames=str(stores / "frames.zarr"), clouds_dir=str(stores / "clouds"),
+                      detections_dir=str(stores / "detections"), masks_gt=str(stores / "masks_gt.zarr"),
+                      disparity_dir=str(stores / "split"))  # fmt: skip
+    p["profile"] = {**p.get("profile", {}), "stereo_groups": ["car"]}
+    p["class_groups"] = {"car": ["Car"], "ped_cyc": ["Pedestrian", "Cyclist"]}
+    p["stereo"] = {"model": {"split": True}}
+    p["report"] = {"dir": str(tmp_path / "report"), "bev_frames": 1}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(p))
+    assert report_stage.main(["--params", str(tmp_path / "params.yaml")]) == 0
+    text = (tmp_path / "report/report.md").read_text()
+    assert "![bev_car_000008.png](bev_car_000008.png)" in text and not (tmp_path / "report/bev_car_000009.png").exists()
+    assert "skipped fig1_depth: needs the disparity stores of a split and a single-decoder experiment" in text
+    # this run has split decoders: the other experiment's single-decoder disparity completes Fig. 1
+    args = ["--params", str(tmp_path / "params.yaml"), "--single-disparity", str(stores / "single")]
+    assert report_stage.main(args) == 0
+    assert "![fig1_depth_car.png](fig1_depth_car.png)" in (tmp_path / "report/report.md").read_text()
