@@ -105,7 +105,7 @@ def test_train_detect_evaluate(workdir: Path) -> None:
     assert sorted(p.name for p in (workdir / "results" / "val").glob("*.txt")) == ["v00000.txt", "v00001.txt"]
 
 
-def test_confidence_model_refuses_clouds_without_confidence(workdir: Path) -> None:
+def test_confidence_model_refuses_clouds_without_confidence(workdir: Path, tmp_path: Path) -> None:
     params = _params(workdir)
     model = workdir / "models" / "car.pt"
     if not model.exists():
@@ -114,7 +114,8 @@ def test_confidence_model_refuses_clouds_without_confidence(workdir: Path) -> No
 
     m, meta = load_detector(model)
     meta["channel"] = "confidence"  # as if trained on stereo clouds
-    save_detector(model, m, {k: v for k, v in meta.items() if k not in ("kind", "config")})
+    save_detector(tmp_path / "car.pt", m, {k: v for k, v in meta.items() if k not in ("kind", "config")})
+    params["paths"]["detector_models"] = str(tmp_path)
     with pytest.raises(DetectorInputError, match="trained with the 4th point channel"):
         detect.detect("car", params)
 
@@ -170,3 +171,32 @@ def test_training_killed_after_the_rpn_resumes_to_the_same_model(workdir: Path, 
     a = torch.load(clean, weights_only=False)["state_dict"]
     b = torch.load(resumed, weights_only=False)["state_dict"]
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_an_empty_cloud_gets_no_detections_and_is_counted(workdir: Path, tmp_path: Path) -> None:
+    from pipeline.store import CLOUDS
+
+    if not (workdir / "models" / "car.pt").exists():
+        pytest.skip("needs the trained model of test_train_detect_evaluate")
+    src = StoreReader(workdir / "clouds" / "car.zarr", CLOUDS)
+    out = tmp_path / "clouds" / "car.zarr"
+    with StoreWriter(
+        out, CLOUDS, producer="test", attrs={k: v for k, v in src.attrs.items() if k in ("source", "lidar_channel")}
+    ) as w:
+        for split in src.splits:
+            r = src.split(split)
+            sw = w.split(split, r.frame_ids)
+            for i in range(len(r)):
+                keep = slice(0, 0) if (split, i) == ("val", 0) else slice(None)
+                sw.write(i, points={"values": r.ragged("points", i, "values")[keep], "kind": r.ragged("points", i, "kind")[keep]},
+                         plane=r.frame("plane", i), plane_fallback=r.frame("plane_fallback", i), counts=r.frame("counts", i))  # fmt: skip
+    params = _params(workdir)
+    params["paths"].update(clouds_dir=str(tmp_path / "clouds"), detections_dir=str(tmp_path / "det"))
+    params["paths"]["detector_models"] = str(workdir / "models")
+    m, meta = __import__("pipeline.detector.model", fromlist=["load_detector"]).load_detector(
+        workdir / "models" / "car.pt"
+    )
+    assert meta["channel"] == "lidar:one"
+    summary = detect.detect("car", params)
+    assert summary["val"]["empty_cloud_frames"] == 1
+    assert (tmp_path / "det" / "car_txt" / "val" / "v00000.txt").read_text() == ""
