@@ -236,3 +236,27 @@ def test_rpn_and_rcnn_losses_and_detection_on_a_tiny_net() -> None:
     res = detect_batch(model.rpn, model.rcnn, batch["points"], batch["raw"], DetectConfig(score_threshold=0.0))
     assert len(res) == 2 and all(r["boxes"].shape[1] == 7 and len(r["score"]) == len(r["boxes"]) for r in res)
     assert all(np.all(np.diff(r["score"]) <= 0) for r in res)  # best first
+
+
+def test_two_class_group_losses_and_detection() -> None:
+    from pipeline.detector.config import DetectConfig, ProposalConfig, TargetConfig
+    from pipeline.detector.data import prepare_input
+    from pipeline.detector.model import PointRCNN, RCNNPhase, collate, detect_batch, rcnn_loss, rpn_loss
+
+    torch.manual_seed(1)
+    cfg = DetectorNetConfig(classes=("Pedestrian", "Cyclist"), num_points=256, width=0.125,
+                            sa_npoints=(128, 64, 32, 8), roi_points=32, rcnn_npoints=(8, 4), rcnn_nsample=8)  # fmt: skip
+    model = PointRCNN(cfg)
+    rng = np.random.default_rng(2)
+    boxes = np.array([[1.7, 0.6, 0.8, 0.0, 1.6, 10.0, 0.0], [1.7, 0.6, 1.8, 3.0, 1.6, 12.0, 1.0]])
+    pts = np.column_stack([rng.uniform(-4, 6, 800), rng.uniform(-0.1, 1.6, 800), rng.uniform(8, 14, 800),
+                           rng.random(800)]).astype(np.float32)  # fmt: skip
+    raw, inp = prepare_input(pts, 256, True, rng)
+    batch = collate([{"input": inp, "raw": raw, "boxes": boxes, "box_class": np.array([0, 1])}])
+    losses = rpn_loss(model.rpn, batch, cfg, TargetConfig())
+    assert model.rpn(batch["points"])["cls"].shape == (1, 256, 2) and torch.isfinite(losses["total"])
+    phase = RCNNPhase(model.rpn, model.rcnn, ProposalConfig(pre_nms=200, post_nms=16), TargetConfig(rois_per_frame=8))
+    out = rcnn_loss(phase.train(), batch)
+    assert torch.isfinite(torch.as_tensor(out["total"]).detach())
+    res = detect_batch(model.eval().rpn, model.rcnn, batch["points"], batch["raw"], DetectConfig(score_threshold=0.0))
+    assert set(res[0]["cls"].tolist()) <= {0, 1}
