@@ -15,6 +15,14 @@ from pipeline.stereo.model import HD3Stereo
 PAD_MULTIPLE = 64  # the coarsest pyramid level has stride 64
 
 
+def synchronize(device: torch.device | str) -> None:
+    """Wait for the device's queued work (CUDA); a no-op on the CPU. A string ("cuda", "cuda:1") is
+    converted first, so a timing taken around a forward pass is honest whatever form the device has."""
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        torch.cuda.synchronize(dev)
+
+
 @torch.no_grad()
 def predict_disparity(model: HD3Stereo, left: np.ndarray, right: np.ndarray, fg: np.ndarray | None,
                       device: torch.device | str = "cpu", return_levels: bool = False) -> Any:  # fmt: skip
@@ -37,13 +45,10 @@ def predict_disparity(model: HD3Stereo, left: np.ndarray, right: np.ndarray, fg:
     if fg is not None:
         m = torch.from_numpy(np.ascontiguousarray(fg, dtype=np.float32))[None, None].to(device)
         mask, _ = pad_to_multiple(m, PAD_MULTIPLE, mode="constant")
-    device = torch.device(device)  # a string ("cuda") too: the timing must synchronise the GPU
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
+    synchronize(device)
     start = time.perf_counter()
     out = model(images[:1], images[1:], mask)
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
+    synchronize(device)
     seconds = time.perf_counter() - start
     if return_levels:
         levels = [F.interpolate(d, size=images.shape[-2:], mode="bilinear", align_corners=True)

@@ -59,3 +59,14 @@ def test_confidence_per_distance_band() -> None:
     # ranks: conf (4, 1, 3, 2), err (3, 4, 2, 1): d = (1, -3, 1, 1), rho = 1 - 6 * 12 / (4 * 15) = -0.2
     assert r["spearman"] == pytest.approx(-0.2)
     assert set(r["bands"]) == {"0-20m", "20-40m", "40+m"}
+
+
+def test_timing_synchronises_cuda_for_a_device_string(monkeypatch: pytest.MonkeyPatch) -> None:
+    from pipeline.stereo import inference
+
+    calls: list[torch.device] = []
+    monkeypatch.setattr(torch.cuda, "synchronize", lambda dev=None: calls.append(dev))
+    inference.synchronize("cuda:0")  # the stages pass strings from params
+    inference.synchronize(torch.device("cuda"))
+    inference.synchronize("cpu")
+    assert calls == [torch.device("cuda:0"), torch.device("cuda")]
