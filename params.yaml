@@ -7,7 +7,7 @@ data:
   synth:
     seed: 0
     n_train: 200
-    n_val: 50
+    n_val: 70
     n_test: 0
     scale: 0.5
     cars_min: 2

@@ -7,7 +7,7 @@ splits: [train, val]
 synth:
   seed: 0
   n_train: 200  # frames for training (stereo and detector)
-  n_val: 50  # frames for validation and the reported metrics
+  n_val: 70  # frames for validation and the reported metrics (about 170 moderate Cars at the scaled height limits)
   n_test: 0
   scale: 0.5  # 0.5: about 621 x 187 images, a quarter of KITTI's pixels, so CPU training takes minutes
   cars_min: 2

@@ -15,9 +15,13 @@ import yaml
 
 from stages.compose_params import compose
 from tests.stage_deps import import_closure, stage_modules
+from tests.stage_params import stages_reached
 
 ROOT = Path(__file__).resolve().parents[2]
-TINY = ["profile=tiny", "data.synth.n_train=4", "data.synth.n_val=2", "data.synth.scale=0.25"]
+# The tiny stereo network (two training steps) predicts no valid disparity, so stereo clouds would be
+# empty and the detector would have nothing to train on: the smoke run's clouds come from the LiDAR
+# (clouds.source=lidar, the upper-bound source). Stereo clouds are built and checked in tests/clouds.
+TINY = ["profile=tiny", "data.synth.n_train=4", "data.synth.n_val=2", "data.synth.scale=0.25", "clouds.source=lidar"]
 
 
 def _run(args: list[str], cwd: Path) -> str:
@@ -52,7 +56,7 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
         assert (data / store / "zarr.json").is_file(), store
     assert (data / "models/stereo/car.pt").is_file()
     metrics = json.loads((data / "metrics/stereo.json").read_text())
-    assert metrics["epe"] > 0 and 0 <= metrics["d1"] <= 1 
+    assert metrics["epe"] > 0 and 0 <= metrics["d1"] <= 1
     assert metrics["counts"]["disparity"]["all"]["evaluated"] > 0
     timing = json.loads((data / "derived/disparity/timing.json").read_text())  # timings stay out of the metrics
     assert timing["groups"]["car"]["network_seconds_per_frame"] > 0 and "seconds_per_frame" not in metrics
@@ -68,7 +72,7 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
     assert seg["masks"] == "learned" and seg["split"] == "val" and "background" in seg["iou"]
     assert set(seg["foreground"]) >= {"foreground", "car"}
     clouds = json.loads((data / "metrics/clouds.json").read_text())
-    assert clouds["masks"] == "learned" and clouds["oracle"] is False and clouds["source"] == "stereo"
+    assert clouds["masks"] == "learned" and clouds["oracle"] is False and clouds["source"] == "lidar"
     assert clouds["group"] == "car" and clouds["val"]["frames"] == 2 and clouds["frames_with_gt_plane"] == 2
     assert clouds["plane_fallback_frames"] >= 0 and clouds["splits"]["train"]["frames"] == 4
     assert (data / "derived/clouds/car.zarr/zarr.json").is_file()
@@ -127,6 +131,18 @@ def test_an_edit_deep_in_the_graph_reruns_exactly_the_stages_that_import_it(proj
     finally:
         path.write_text(original)
     assert json.loads(_run(["dvc", "status", "--json"], project)) == {}
+    # each ablation row's params (conf/ablation) flag exactly the stages tests/stage_params.py predicts
+    params = project / "params.yaml"
+    original = params.read_text()
+    try:
+        for row in sorted(p.stem for p in (ROOT / "conf/ablation").glob("*.yaml")):
+            composed = compose([*TINY, f"ablation={row}"], conf_dir=ROOT / "conf")
+            params.write_text(composed)
+            predicted = stages_reached(yaml.safe_load(original), yaml.safe_load(composed), project / "dvc.yaml")
+            assert set(json.loads(_run(["dvc", "status", "--json"], project))) == predicted, row
+    finally:
+        params.write_text(original)
+    assert json.loads(_run(["dvc", "status", "--json"], project)) == {}
 
 
 def test_stereo_override_reruns_only_stereo_stages(project: Path) -> None:
@@ -167,6 +183,8 @@ def test_masks_override_reruns_only_the_stages_from_the_masks_on(project: Path) 
     original = params.read_text()
     before = {"synthesize", "ingest", "depth_gt", "mask_gt", "train_stereo@car", "train_seg", "segment@learned"}
     try:
+        # back to the defaults first (an earlier test may have left another stereo model in the workspace)
+        _run(["dvc", "exp", "run", *[arg for o in TINY for arg in ("-S", o)]], project)
         for source, producer in (("labels", set()), ("external", {"masks_external@external"})):
             overrides = [arg for o in [*TINY, f"masks={source}"] for arg in ("-S", o)]
             out = _run(["dvc", "exp", "run", *overrides], project)
