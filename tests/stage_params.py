@@ -5,7 +5,9 @@ value than the one it last ran with, or when its resolved command, dependency or
 :func:`stages_reached` predicts that set from two compositions of ``conf/`` (no DVC run): it resolves
 ``dvc.yaml`` under each (``${...}`` interpolation, ``foreach`` stages expanded to ``name@item``) and
 compares each stage's signature. A stage only the second composition has (a ``foreach`` list that grew)
-is reached; one only the first has no longer exists and is not. Downstream stages follow on ``dvc repro``
+is reached -- unless ``dvc.lock`` still holds that stage from an earlier run with the same inputs, which
+``dvc status`` compares against instead (so compare against the composition the lock was written by, as
+the smoke test does); one only the first has no longer exists and is not. Downstream stages follow on ``dvc repro``
 once the outputs of the reached ones change; ``dvc status`` does not name them beforehand.
 
     python -m tests.stage_params ablation=hd3_baseline    # the stages that row reaches, vs the defaults
