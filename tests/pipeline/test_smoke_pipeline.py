@@ -56,8 +56,12 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
         assert (data / store / "zarr.json").is_file(), store
     assert (data / "models/stereo/car.pt").is_file()
     metrics = json.loads((data / "metrics/stereo.json").read_text())
-    assert metrics["epe"] > 0 and 0 <= metrics["d1"] <= 1
-    assert metrics["counts"]["disparity"]["all"]["evaluated"] > 0
+    # the two-step tiny network may predict no valid disparity at all: then there is no EPE, and the
+    # pixels it missed are counted as invalid predictions (never scored as if they were right)
+    counts = metrics["counts"]["disparity"]["all"]
+    assert counts["evaluated"] + counts["invalid_pred"] > 0
+    assert (metrics["epe"] is None) == (counts["evaluated"] == 0)
+    assert metrics["epe"] is None or (metrics["epe"] > 0 and 0 <= metrics["d1"] <= 1)
     timing = json.loads((data / "derived/disparity/timing.json").read_text())  # timings stay out of the metrics
     assert timing["groups"]["car"]["network_seconds_per_frame"] > 0 and "seconds_per_frame" not in metrics
     assert metrics["baselines"]["constant"]["epe"] > 0 and metrics["baselines"]["sgbm"]["epe"] > 0
