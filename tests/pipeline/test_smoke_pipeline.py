@@ -98,7 +98,10 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
     assert (data / "plots/detection/pr_Car.json").is_file()
     # the report of the run, and the submission stage's note (the tiny data has no test split)
     report = (data / "report/report.md").read_text()
-    assert "Table IV" in report and (data / "report/fig5_confidence_car.png").is_file()
+    assert "Table IV" in report and (data / "report/pr_Car.png").is_file()
+    assert (data / "report/bev_car_000004.png").is_file() and "![bev_car_000004.png]" in report
+    # Fig. 5 needs scored pixels, which the untrained tiny network may not give: drawn, or skipped with the reason
+    assert (data / "report/fig5_confidence_car.png").is_file() or "skipped fig5: no confidence bins" in report
     assert (data / "submission/NO_TEST_SPLIT.txt").is_file()
 
 
