@@ -166,7 +166,8 @@ def test_stereo_override_reruns_only_stereo_stages(project: Path) -> None:
         out = _run(["dvc", "exp", "run", *overrides], project)
         ran = set(re.findall(r"Running stage '([^']+)'", out))
         # the dry run names the stages the override changes directly; those after them follow
-        assert set(re.findall(r"Running stage '([^']+)'", dry)) == {"train_stereo@car"}
+        # (the report reads stereo.model.split too, to label its rows)
+        assert set(re.findall(r"Running stage '([^']+)'", dry)) == {"train_stereo@car", "report"}
         # the stages after the disparity (clouds, export, detector) follow; nothing before the stereo model runs
         assert {"train_stereo@car", "infer_stereo", "clouds", "export_clouds"} <= ran, out
         assert not ran & {"synthesize", "ingest", "depth_gt", "mask_gt", "train_seg", "segment@learned"}, out
