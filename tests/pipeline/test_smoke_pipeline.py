@@ -169,8 +169,11 @@ def test_stereo_override_reruns_only_stereo_stages(project: Path) -> None:
         # (the report reads stereo.model.split too, to label its rows)
         assert set(re.findall(r"Running stage '([^']+)'", dry)) == {"train_stereo@car", "report"}
         # the stages after the disparity (clouds, export, detector) follow; nothing before the stereo model runs
-        assert {"train_stereo@car", "infer_stereo", "clouds", "export_clouds"} <= ran, out
+        assert {"train_stereo@car", "infer_stereo", "clouds", "report"} <= ran, out
         assert not ran & {"synthesize", "ingest", "depth_gt", "mask_gt", "train_seg", "segment@learned"}, out
+        # the smoke run's clouds come from the LiDAR: clouds re-runs on the new disparity, writes the same
+        # store, and everything after it comes from the cache
+        assert not ran & {"export_clouds", "train_detector@car", "detect@car", "evaluate"}, out
         assert yaml.safe_load(params.read_text())["stereo"]["name"] == "hd3_single"
         shown = _run(["dvc", "exp", "show", "--json"], project)
         assert "hd3_single" in shown and "epe" in shown
