@@ -7,7 +7,9 @@ the seconds per frame) and KITTI result files ``paths.detections_dir``/<group>_t
 (16 fields with the score; an empty file for a frame without detections). Input sampling is seeded per
 frame (``seed``, frame index), so detection is deterministic. A frame whose cloud has no point in the
 area scope gets no detections (counted, printed, in the store's attributes). A model trained with the
-confidence channel refuses clouds whose 4th channel holds something else.
+confidence channel refuses clouds whose 4th channel holds something else. A detection whose projected
+box lies wholly outside the left image (zero width or height after clipping) is dropped and counted: KITTI
+result files need a 2D box inside the image.
 """
 
 from __future__ import annotations
@@ -21,9 +23,8 @@ import torch
 
 from pipeline.detector.data import CloudSet, check_confidence, prepare_input
 from pipeline.detector.model import detect_batch, load_detector
-from pipeline.geometry.boxes import alpha_from_ry, corners_3d
+from pipeline.geometry.boxes import alpha_from_ry, image_boxes, inside_image
 from pipeline.geometry.calibration import Calibration
-from pipeline.geometry.frames import rect_to_image
 from pipeline.kitti.labels import Labels, write_labels
 from pipeline.store import CLOUDS, DETECTIONS, FRAMES, StoreReader, StoreWriter
 from pipeline.train.seeding import derive_seed
@@ -31,20 +32,6 @@ from stages.config import DetectorConfig, PathsConfig, ProfileConfig, load_secti
 from stages.detector_common import check_channel, clouds_path, detect_config, group_classes, set_threads
 
 STREAM_DETECT = 11
-
-
-def image_boxes(boxes: np.ndarray, calib: Calibration, image_shape: tuple[int, int]) -> np.ndarray:
-    """(D, 7) camera boxes -> (D, 4) 2D boxes (l, t, r, b) of the projected corners, clipped to the image."""
-    if len(boxes) == 0:
-        return np.zeros((0, 4), np.float32)
-    corners = corners_3d(boxes).reshape(-1, 3)
-    corners[:, 2] = np.maximum(corners[:, 2], 0.1)  # corners behind the camera: project at 0.1 m
-    uv, _ = rect_to_image(corners, calib.P2)
-    uv = uv.reshape(len(boxes), 8, 2)
-    h, w = image_shape
-    lo = np.clip(uv.min(axis=1), 0, [w - 1, h - 1])
-    hi = np.clip(uv.max(axis=1), 0, [w - 1, h - 1])
-    return np.column_stack([lo, hi]).astype(np.float32)
 
 
 def detect(group: str, params: dict[str, Any]) -> dict[str, Any]:
@@ -74,7 +61,7 @@ def detect(group: str, params: dict[str, Any]) -> dict[str, Any]:
             fsplit = frames.split(split)
             writer = w.split(split, data.frame_ids)
             (out_txt / split).mkdir(parents=True, exist_ok=True)
-            empty, seconds, n_det = 0, [], 0
+            empty, seconds, n_det, outside = 0, [], 0, 0
             for i, fid in enumerate(data.frame_ids):
                 pts = data[i]["points"]
                 t = time.perf_counter()
@@ -94,6 +81,10 @@ def detect(group: str, params: dict[str, Any]) -> dict[str, Any]:
                 seconds.append(dt)
                 calib = Calibration.from_array(fsplit.frame("calib", i))
                 bbox = image_boxes(r["boxes"], calib, fsplit.image_shape(i))
+                seen = inside_image(bbox)
+                outside += int((~seen).sum())
+                r = {k: v[seen] for k, v in r.items()}
+                bbox = bbox[seen]
                 alpha = alpha_from_ry(r["boxes"][:, 6], r["boxes"][:, 3], r["boxes"][:, 5]) if len(r["boxes"]) else \
                     np.zeros(0)  # fmt: skip
                 writer.write(i, boxes={"box": r["boxes"].astype(np.float32), "bbox": bbox,
@@ -107,9 +98,11 @@ def detect(group: str, params: dict[str, Any]) -> dict[str, Any]:
                 write_labels(out_txt / split / f"{fid}.txt", labels)
                 n_det += len(bbox)
             summary[split] = {"frames": len(data), "detections": n_det, "empty_cloud_frames": empty,
+                              "dropped_outside_image": outside,
                               "seconds_per_frame": float(np.mean(seconds)) if seconds else 0.0}  # fmt: skip
             print(f"detect@{group} {split}: {len(data)} frames, {n_det} detections, {empty} frames without points "
-                  f"in scope, {summary[split]['seconds_per_frame']:.3f} s per frame")  # fmt: skip
+                  f"in scope, {outside} detections outside the image dropped, "
+                  f"{summary[split]['seconds_per_frame']:.3f} s per frame")  # fmt: skip
         w.attrs["summary"] = summary
     return summary
 

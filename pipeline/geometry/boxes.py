@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.geometry.calibration import Calibration
-from pipeline.geometry.frames import rect_to_velo, velo_to_rect
+from pipeline.geometry.frames import rect_to_image, rect_to_velo, velo_to_rect
 
 BOX_FIELDS = ("h", "w", "l", "x", "y", "z", "ry")
 LIDAR_BOX_FIELDS = ("x", "y", "z", "l", "w", "h", "heading")
@@ -85,6 +85,31 @@ def corners_3d(boxes: np.ndarray) -> np.ndarray:
     bottom = np.stack([bev[..., 0], y_bottom, bev[..., 1]], axis=-1)
     top = np.stack([bev[..., 0], y_top, bev[..., 1]], axis=-1)
     return np.concatenate([bottom, top], axis=1)
+
+
+def image_boxes(boxes: np.ndarray, calib: Calibration, image_shape: tuple[int, int]) -> np.ndarray:
+    """(N, 7) camera boxes -> (N, 4) float32 2D boxes ``(left, top, right, bottom)`` in pixels of the
+    left image (P2): the extent of the 8 projected corners, clipped to ``[0, W - 1] x [0, H - 1]``
+    (``image_shape`` = (H, W)). Corners behind the camera are projected at depth 0.1 m. A box wholly
+    outside the image clips to zero width or height (:func:`inside_image` is False for it).
+    """
+    b = check_boxes(boxes)
+    if len(b) == 0:
+        return np.zeros((0, 4), np.float32)
+    corners = corners_3d(b).reshape(-1, 3)
+    corners[:, 2] = np.maximum(corners[:, 2], 0.1)
+    uv, _ = rect_to_image(corners, calib.P2)
+    uv = uv.reshape(len(b), 8, 2)
+    h, w = image_shape
+    lo = np.clip(uv.min(axis=1), 0, [w - 1, h - 1])
+    hi = np.clip(uv.max(axis=1), 0, [w - 1, h - 1])
+    return np.column_stack([lo, hi]).astype(np.float32)
+
+
+def inside_image(bbox: np.ndarray) -> np.ndarray:
+    """(N, 4) clipped 2D boxes of :func:`image_boxes` -> (N,) bool: positive width and height."""
+    b = np.asarray(bbox, np.float64).reshape(-1, 4)
+    return (b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1])
 
 
 def points_to_box_frame(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:

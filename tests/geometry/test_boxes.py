@@ -65,3 +65,27 @@ def test_bad_boxes() -> None:
         check_boxes(np.zeros((2, 6)))
     with pytest.raises(ValueError, match="negative"):
         check_boxes(np.array([[-1.0, 1, 1, 0, 0, 0, 0]]))
+
+
+def _pinhole(f: float = 100.0, cu: float = 50.0, cv: float = 40.0) -> Calibration:
+    p2 = np.array([[f, 0.0, cu, 0.0], [0.0, f, cv, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    eye34 = np.hstack([np.eye(3), np.zeros((3, 1))])
+    return Calibration(P0=p2, P1=p2, P2=p2, P3=p2, R0_rect=np.eye(3), Tr_velo_to_cam=eye34, Tr_imu_to_velo=eye34)
+
+
+def test_image_boxes_by_hand_and_clipping() -> None:
+    # f = 100 px, principal point (50, 40), image 100 x 80 (W x H). A 2 x 2 x 2 m box, bottom centre
+    # (0, 1, 10), ry = 0: x in [-1, 1], y in [-1, 1], z in [9, 11]. The nearest face (z = 9) bounds it:
+    # u = 50 + 100 * (+-1) / 9, v = 40 + 100 * (+-1) / 9.
+    from pipeline.geometry.boxes import image_boxes, inside_image
+
+    calib = _pinhole()
+    boxes = np.array([[2.0, 2.0, 2.0, 0.0, 1.0, 10.0, 0.0],    # in view
+                      [2.0, 2.0, 2.0, 4.0, 1.0, 10.0, 0.0],    # right edge beyond W - 1: clipped
+                      [2.0, 2.0, 2.0, 30.0, 1.0, 10.0, 0.0]])  # wholly right of the image  # fmt: skip
+    bb = image_boxes(boxes, calib, (80, 100))
+    np.testing.assert_allclose(bb[0], [50 - 100 / 9, 40 - 100 / 9, 50 + 100 / 9, 40 + 100 / 9], rtol=1e-6)
+    np.testing.assert_allclose(bb[1], [50 + 100 * 3 / 11, 40 - 100 / 9, 99.0, 40 + 100 / 9], rtol=1e-6)
+    np.testing.assert_allclose(bb[2, [0, 2]], [99.0, 99.0])
+    assert inside_image(bb).tolist() == [True, True, False]
+    assert image_boxes(np.zeros((0, 7)), calib, (80, 100)).shape == (0, 4)
