@@ -9,12 +9,16 @@ strict and loose overlaps, bbox / bev / 3d / aos, the classes of the trained gro
 ``paths.metrics_dir``/detection.json (AP with ``n_valid_gt`` beside it, the height limits used) and
 precision-recall curves under ``paths.plots_dir``/detection/. For synthetic data rendered at
 ``data.synth.scale``, the 2D minimum heights of easy / moderate / hard (40 / 25 / 25 px) are scaled by
-it, so "moderate" selects the same objects as at full resolution; the output says so.
+it, so "moderate" selects the same objects as at full resolution; the output says so. Every output is
+written at a staging path beside it and moved into place once all are complete, so a failed or killed
+run leaves the previous outputs (or none).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +26,7 @@ import numpy as np
 
 from pipeline.eval.kitti import DIFFICULTIES, MIN_HEIGHT, evaluate, format_summary
 from pipeline.kitti.labels import Labels, columns_to_labels, write_labels
-from pipeline.store import DETECTIONS, FRAMES, StoreReader
+from pipeline.store import DETECTIONS, FRAMES, StoreReader, replace_dir
 from stages.config import PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
 
@@ -68,6 +72,8 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
     stores = {g: StoreReader(Path(paths.detections_dir) / f"{g}.zarr", DETECTIONS) for g in groups}
     splits = [s for s in stores[groups[0]].splits]
     out_dir = Path(paths.detection_results)
+    staging = out_dir.with_name(f".{out_dir.name}.tmp")  # the result files, swapped in whole at the end
+    shutil.rmtree(staging, ignore_errors=True)
     seconds: dict[str, float] = {}
     result: dict[str, Any] = {}
     for split in splits:
@@ -77,11 +83,11 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
             if r.frame_ids != ids:
                 raise ValueError(f"detections of groups {groups[0]} and {g} list different {split} frames")
             seconds[f"{g}_{split}"] = float(np.mean(r.all_frames("seconds"))) if len(ids) else 0.0
-        (out_dir / split).mkdir(parents=True, exist_ok=True)
+        (staging / split).mkdir(parents=True, exist_ok=True)
         dets = []
         for i, fid in enumerate(ids):
             merged = _concat([_labels_of(readers[g], i, list(stores[g].attrs["classes"])) for g in groups])  # type: ignore[arg-type]
-            write_labels(out_dir / split / f"{fid}.txt", merged)
+            write_labels(staging / split / f"{fid}.txt", merged)
             dets.append(merged)
         if split != "val":
             continue
@@ -101,12 +107,20 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
                                 for m in ("bev", "3d") for r in ("R11", "R40") for s in ("strict", "loose")}
                             for c in eval_classes},
                **result}  # fmt: skip
-    Path(paths.metrics_dir).mkdir(parents=True, exist_ok=True)
-    (Path(paths.metrics_dir) / "detection.json").write_text(json.dumps(metrics, indent=1) + "\n")
+    metrics_file = Path(paths.metrics_dir) / "detection.json"
+    metrics_tmp = metrics_file.with_name(f".{metrics_file.name}.tmp")
+    metrics_file.parent.mkdir(parents=True, exist_ok=True)
+    metrics_tmp.write_text(json.dumps(metrics, indent=1) + "\n")
     plots = Path(paths.plots_dir) / "detection"
-    plots.mkdir(parents=True, exist_ok=True)
+    plots_tmp = plots.with_name(f".{plots.name}.tmp")
+    shutil.rmtree(plots_tmp, ignore_errors=True)
+    plots_tmp.mkdir(parents=True)
     for c in eval_classes:
-        (plots / f"pr_{c}.json").write_text(json.dumps(pr_rows(curves, c), indent=0) + "\n")
+        (plots_tmp / f"pr_{c}.json").write_text(json.dumps(pr_rows(curves, c), indent=0) + "\n")
+    # every output complete: move them into place (each a rename)
+    replace_dir(staging, out_dir)
+    replace_dir(plots_tmp, plots)
+    os.replace(metrics_tmp, metrics_file)
     print(f"evaluate: {result['n_frames']} val frames; {note}")
     print(format_summary(result))
     for c in eval_classes:

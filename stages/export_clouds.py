@@ -4,7 +4,8 @@
 
 Writes ``paths.export_dir``/<group>/ (layout in pipeline/kitti/export.py): velodyne .bin files with
 (x, y, z, confidence) in the Velodyne frame, ground planes, and the calib/label_2/image_2 files of
-``data.root`` (hard-linked by default), ImageSets.
+``data.root`` (hard-linked by default), ImageSets. The folder is built at a staging path beside it
+and swapped in whole at the end, so a failed or killed run leaves the previous export (or none).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import shutil
 from pathlib import Path
 
 from pipeline.kitti.export import export_clouds
+from pipeline.store import replace_dir
 from stages.config import (
     DataConfig,
     ExportCloudsConfig,
@@ -33,12 +35,14 @@ def main(argv: list[str] | None = None) -> None:
     data = load_section(params, "data", DataConfig)
     cfg = load_section(params, "export_clouds", ExportCloudsConfig)
     out = Path(paths.export_dir)
-    shutil.rmtree(out, ignore_errors=True)
-    out.mkdir(parents=True)
+    staging = out.with_name(f".{out.name}.tmp")  # every group's folder, swapped in whole at the end
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
     summary = {}
     for group in profile.stereo_groups:
-        summary[group] = export_clouds(Path(paths.clouds_dir) / f"{group}.zarr", paths.frames, data.root, out / group,
-                                       files=cfg.files)  # fmt: skip
+        summary[group] = export_clouds(Path(paths.clouds_dir) / f"{group}.zarr", paths.frames, data.root,
+                                       staging / group, files=cfg.files)  # fmt: skip
+    replace_dir(staging, out)  # a failed or killed run leaves the previous export (or none)
     print(json.dumps(summary, indent=2))
 
 

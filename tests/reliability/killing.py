@@ -1,10 +1,12 @@
-"""Kill a store-writing stage mid-write (SIGKILL) and look at what it leaves: a helper for any stage.
+"""Kill a stage mid-write (SIGKILL) and look at what it leaves: a helper for any stage.
 
-:func:`kill_mid_write` runs ``python -m <stage module> --params <file>`` in a subprocess whose
-:class:`pipeline.store.SplitWriter` is slowed down (a pause after each frame it writes) and reports its
-first written frames on stdout, then SIGKILLs it while the store is half written: frames are in the
-writer's temporary directory, the rename has not happened. The stage code itself is unchanged, so any
-stage that writes through :class:`pipeline.store.StoreWriter` can be tested this way.
+:func:`kill_mid_write` runs the stage module's ``main(["--params", <file>, ...])`` in a subprocess
+whose :class:`pipeline.store.SplitWriter` is slowed down (a pause after each frame it writes) and
+reports its first written frames on stdout, then SIGKILLs it while the store is half written: frames
+are in the writer's temporary directory, the rename has not happened. The stage code itself is
+unchanged, so any stage that writes through :class:`pipeline.store.StoreWriter` can be tested this
+way; a stage that writes plain files is slowed down at another function (``hook``, e.g. the one that
+writes each file) and names the temporary path it must be writing to at the kill.
 """
 
 from __future__ import annotations
@@ -22,27 +24,38 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 MARK = "KILL-ME-NOW"
 
+STORE_WRITE = "pipeline.store:SplitWriter.write"
+
 _SCRIPT = """
-import runpy, sys, time
-import pipeline.store as store
-original = store.SplitWriter.write
-written = [0]
-def slow_write(self, index, **values):
-    original(self, index, **values)
-    written[0] += 1
-    if written[0] == {after}:
+import importlib, sys, time
+owner_name, _, attr_path = {hook!r}.partition(":")
+owner = importlib.import_module(owner_name)
+*parents, attr = attr_path.split(".")
+for name in parents:
+    owner = getattr(owner, name)
+original = getattr(owner, attr)
+calls = [0]
+def slow(*args, **kwargs):
+    result = original(*args, **kwargs)
+    calls[0] += 1
+    if calls[0] == {after}:
         print({mark!r}, flush=True)
     time.sleep({pause})
-store.SplitWriter.write = slow_write
-sys.argv = [{module!r}, "--params", {params!r}]
-runpy.run_module({module!r}, run_name="__main__", alter_sys=True)
+    return result
+setattr(owner, attr, slow)
+argv = ["--params", {params!r}, *{args!r}]
+sys.argv = [{module!r}, *argv]
+raise SystemExit(importlib.import_module({module!r}).main(argv))
 """
 
 
 def fingerprint(path: Path) -> dict[str, str] | None:
-    """``{relative file: sha1}`` of every file under ``path`` (None when ``path`` does not exist)."""
+    """``{relative file: sha1}`` of every file under ``path`` (``{"": sha1}`` for a file; None when
+    ``path`` does not exist)."""
     if not path.exists():
         return None
+    if path.is_file():
+        return {"": hashlib.sha1(path.read_bytes()).hexdigest()}
     return {p.relative_to(path).as_posix(): hashlib.sha1(p.read_bytes()).hexdigest()
             for p in sorted(path.rglob("*")) if p.is_file()}  # fmt: skip
 
@@ -53,16 +66,22 @@ def temporaries(out: Path) -> list[Path]:
 
 
 def kill_mid_write(module: str, params: Path, out: Path, after_frames: int = 1, pause: float = 2.0,
-                   timeout: float = 240.0) -> int:  # fmt: skip
-    """Start stage ``module`` with ``params``, SIGKILL it once it has written ``after_frames`` frames of
-    the store ``out`` (into the writer's temporary path beside it); returns the killed process id.
+                   timeout: float = 240.0, args: tuple[str, ...] = (), hook: str = STORE_WRITE,
+                   temporary: Path | None = None) -> int:  # fmt: skip
+    """Start stage ``module`` with ``params`` (and ``args``), SIGKILL it once it has written
+    ``after_frames`` frames of the store ``out`` (into the writer's temporary path beside it); returns
+    the killed process id.
 
     Asserts that the kill happened mid-write: the process was still running, and its temporary store
     directory exists beside ``out``. (A stage that assembles several stores in a folder of its own
     passes the store being written there, e.g. infer_stereo's ``.disparity.tmp/car.zarr``.)
+
+    ``hook`` (``"module:attribute.path"``) is the function slowed down instead of
+    :meth:`SplitWriter.write`: the kill comes in the pause after its ``after_frames``-th call, and then
+    ``temporary`` (default: the store writer's ``.<out name>.tmp-<pid>`` beside ``out``) must exist.
     """
     script = textwrap.dedent(_SCRIPT).format(after=after_frames, mark=MARK, pause=pause, module=module,
-                                             params=str(params))  # fmt: skip
+                                             params=str(params), args=list(args), hook=hook)  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     errors = tempfile.TemporaryFile("w+")
     proc = subprocess.Popen([sys.executable, "-c", script], cwd=ROOT, env=env, stdout=subprocess.PIPE,
@@ -80,7 +99,8 @@ def kill_mid_write(module: str, params: Path, out: Path, after_frames: int = 1, 
             raise AssertionError(f"{module} ended (rc {rc}) before writing {after_frames} frames:\n"
                                  f"{errors.read()[-3000:]}")
         assert proc.poll() is None, f"{module} finished before it could be killed"
-        assert (out.parent / f".{out.name}.tmp-{proc.pid}").is_dir(), f"no temporary store of {out} while writing"
+        written = temporary if temporary is not None else out.parent / f".{out.name}.tmp-{proc.pid}"
+        assert written.exists(), f"no temporary {written} of {out} while writing"
         os.kill(proc.pid, signal.SIGKILL)
         assert proc.wait(timeout=30) == -signal.SIGKILL
     finally:

@@ -1,24 +1,35 @@
-"""SIGKILL a store-writing stage mid-write: its declared output is absent or the previous complete store,
-and a re-run completes (cleaning the killed writer's temporary). Real stages on a tiny synthetic world."""
+"""SIGKILL a writing stage mid-write: its declared output is absent or the previous complete one, and a
+re-run completes (cleaning the killed writer's temporary). Real stages on a tiny synthetic world: every
+stage that writes a store (ingest, depth_gt, mask_gt, segment, infer_stereo, clouds, detect) and the
+stages that write plain files (export_clouds, evaluate)."""
 
 from __future__ import annotations
 
 import importlib
+import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
 
+from pipeline.detector.model import PointRCNN, save_detector
+from pipeline.masks.segment import seg_classes
+from pipeline.masks.segnet import SegNet, SegNetConfig, save_seg_model
 from pipeline.stereo.model import HD3Stereo, StereoNetConfig
 from pipeline.stereo.persist import save_stereo_model
-from pipeline.store import CLOUDS, DEPTH_GT, DISPARITY, FRAMES, MASKS, StoreReader, StoreSchema
+from pipeline.store import CLOUDS, DEPTH_GT, DETECTIONS, DISPARITY, FRAMES, MASKS, StoreReader, StoreSchema
 from stages import synthesize
 from stages.compose_params import compose
-from tests.reliability.killing import fingerprint, kill_mid_write, temporaries
+from stages.config import DetectorConfig, ProfileConfig, load_section
+from stages.detector_common import channel_kind, net_config
+from tests.reliability.killing import STORE_WRITE, fingerprint, kill_mid_write, temporaries
 
 ROOT = Path(__file__).resolve().parents[2]
-TINY = ["profile=tiny", "data.synth.n_train=2", "data.synth.n_val=1", "data.synth.scale=0.25"]
+# train and val only, whatever the default splits are: the kill tests need no test split
+TINY = ["profile=tiny", "data.synth.n_train=2", "data.synth.n_val=1", "data.synth.n_test=0", "data.splits=[train,val]",
+        "data.synth.scale=0.25"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +39,10 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> Path:
     params["paths"].update(synthetic_root=str(root / "raw"), frames=str(root / "frames.zarr"),
                            depth_gt=str(root / "depth_gt.zarr"), masks_gt=str(root / "masks_gt.zarr"), metrics_dir=str(root / "metrics"),
                            disparity_dir=str(root / "disparity"), stereo_models=str(root / "models"),
-                           plots_dir=str(root / "plots"), clouds_dir=str(root / "clouds"))  # fmt: skip
+                           plots_dir=str(root / "plots"), clouds_dir=str(root / "clouds"),
+                           seg_model=str(root / "models" / "seg.pt"), export_dir=str(root / "export"),
+                           detector_models=str(root / "models" / "detector"), detections_dir=str(root / "detections"),
+                           detection_results=str(root / "results"))  # fmt: skip
     params["data"]["root"] = str(root / "raw")
     params["masks"].update(name="labels", store=str(root / "masks_gt.zarr"), run_segment=[], run_external=[])
     (root / "params.yaml").write_text(yaml.safe_dump(params))
@@ -36,27 +50,35 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-def check_kill_and_rerun(module: str, params: Path, out: Path, schema: StoreSchema, store: str | None = None,
-                         staging: Path | None = None) -> None:  # fmt: skip
+def check_kill_and_rerun(module: str, params: Path, out: Path, schema: StoreSchema | None, store: str | None = None,
+                         staging: Path | None = None, args: tuple[str, ...] = (), splits: tuple[str, ...] = ("train", "val"),
+                         hook: str = STORE_WRITE, complete: Callable[[Path], None] | None = None) -> None:  # fmt: skip
     """Kill ``module`` twice mid-write -- without and with a previous output -- and re-run it in-process.
 
     ``out`` is the declared output: a store, or a folder holding ``store`` (then assembled by the stage
-    in ``staging`` and swapped in whole)."""
+    in ``staging`` and swapped in whole). The re-run's output must be a complete store of ``schema`` with
+    ``splits`` (``complete(written output)`` checks it instead for a folder of plain files); ``hook`` is
+    the function the kill comes after (the store writer's frame write by default)."""
     writing = (staging / store) if staging is not None and store is not None else out
 
     def rerun() -> None:
-        importlib.import_module(module).main(["--params", str(params)])
-        assert StoreReader(out / store if store else out, schema).splits == ["train", "val"]
+        importlib.import_module(module).main(["--params", str(params), *args])
+        done = out / store if store else out
+        if complete is not None:
+            complete(done)
+        else:
+            assert schema is not None
+            assert StoreReader(done, schema).splits == list(splits)
         assert temporaries(writing) == [], "the re-run left (or did not clean) a temporary store"
         assert staging is None or not staging.exists()
 
     assert not out.exists()
-    pid = kill_mid_write(module, params, writing)
+    pid = kill_mid_write(module, params, writing, args=args, hook=hook)
     assert not out.exists(), "a killed first run left something at the declared path"
     assert temporaries(writing) == [writing.parent / f".{writing.name}.tmp-{pid}"]
     rerun()
     before = fingerprint(out)
-    kill_mid_write(module, params, writing)
+    kill_mid_write(module, params, writing, args=args, hook=hook)
     assert fingerprint(out) == before, "a killed re-run changed the previous complete output"
     rerun()
 
@@ -96,11 +118,124 @@ def test_infer_stereo_killed_mid_write(world: Path) -> None:
                          staging=world / ".disparity.tmp")  # fmt: skip
 
 
-def test_clouds_killed_mid_write(world: Path) -> None:
-    """clouds, like infer_stereo, builds its folder of group stores in a staging folder."""
+def _disparity(world: Path) -> None:
     _upstream(world, "stages.ingest", "stages.depth_gt", "stages.mask_gt")
     if not (world / "disparity").exists():
         _stereo_model(world)
         importlib.import_module("stages.infer_stereo").main(["--params", str(world / "params.yaml")])
+
+
+def test_clouds_killed_mid_write(world: Path) -> None:
+    """clouds, like infer_stereo, builds its folder of group stores in a staging folder."""
+    _disparity(world)
     check_kill_and_rerun("stages.clouds", world / "params.yaml", world / "clouds", CLOUDS, store="car.zarr",
                          staging=world / ".clouds.tmp")  # fmt: skip
+
+
+def _seg_params(world: Path) -> Path:
+    """params of ``masks=learned`` (segment writes ``masks_pred.zarr``) with an untrained seg model."""
+    params = yaml.safe_load((world / "params.yaml").read_text())
+    params["masks"].update(name="learned", store=str(world / "masks_pred.zarr"), run_segment=["learned"])
+    file = world / "segment.yaml"
+    file.write_text(yaml.safe_dump(params))
+    net = SegNetConfig(classes=seg_classes(list(StoreReader(world / "masks_gt.zarr", MASKS).attrs["classes"])),  # type: ignore[arg-type]
+                       width=0.125, levels=3)  # fmt: skip
+    save_seg_model(world / "models" / "seg.pt", SegNet(net), {"steps": 0})  # untrained: the output's content is moot
+    return file
+
+
+def test_segment_killed_mid_write(world: Path) -> None:
+    _upstream(world, "stages.ingest", "stages.depth_gt", "stages.mask_gt")
+    check_kill_and_rerun("stages.segment", _seg_params(world), world / "masks_pred.zarr", MASKS)
+    assert (world / "metrics" / "segmentation.json").is_file()
+
+
+def _clouds(world: Path) -> None:
+    _disparity(world)
+    if not (world / "clouds").exists():
+        importlib.import_module("stages.clouds").main(["--params", str(world / "params.yaml")])
+
+
+def _exported(out: Path) -> None:
+    """A complete KITTI export of the tiny world: every train and val frame's velodyne file and plane."""
+    ids = {s: (out / "ImageSets" / f"{s}.txt").read_text().split() for s in ("train", "val", "trainval")}
+    assert len(ids["train"]) == 2 and len(ids["val"]) == 1 and ids["trainval"] == ids["train"] + ids["val"]
+    assert sorted(p.stem for p in (out / "training" / "velodyne").glob("*.bin")) == sorted(ids["trainval"])
+    assert sorted(p.stem for p in (out / "training" / "planes").glob("*.txt")) == sorted(ids["trainval"])
+
+
+def test_export_clouds_killed_mid_write(world: Path) -> None:
+    """export_clouds writes plain files, one group folder at a time: killed while writing velodyne files."""
+    _clouds(world)
+    check_kill_and_rerun("stages.export_clouds", world / "params.yaml", world / "export", None, store="car",
+                         staging=world / ".export.tmp", hook="pipeline.kitti.export:write_velodyne",
+                         complete=_exported)  # fmt: skip
+
+
+def _detector_model(world: Path) -> None:
+    params = yaml.safe_load((world / "params.yaml").read_text())
+    prof = load_section(params, "profile", ProfileConfig).detector
+    assert prof is not None
+    net = net_config(load_section(params, "detector", DetectorConfig), prof, ("Car",))
+    save_detector(world / "models" / "detector" / "car.pt", PointRCNN(net),
+                  {"channel": channel_kind(world / "clouds" / "car.zarr")})  # untrained: the output's content is moot  # fmt: skip
+
+
+def test_detect_killed_mid_write(world: Path) -> None:
+    """detect's store (val only: detect skips train)."""
+    _clouds(world)
+    _detector_model(world)
+    check_kill_and_rerun("stages.detect", world / "params.yaml", world / "detections" / "car.zarr", DETECTIONS,
+                         args=("--group", "car"), splits=("val",))  # fmt: skip
+    assert sorted(p.name for p in (world / "detections" / "car_txt").iterdir()) == ["val"]
+
+
+@pytest.mark.xfail(strict=True, reason="detect writes its KITTI result files <group>_txt/<split>/<id>.txt in place, "
+                                       "frame by frame, not in a staging folder swapped in at the end")  # fmt: skip
+def test_detect_result_files_killed_mid_write(world: Path, tmp_path: Path) -> None:
+    """detect's other declared output, ``<group>_txt``: absent after a first run killed mid-write."""
+    _clouds(world)
+    _detector_model(world)
+    params = yaml.safe_load((world / "params.yaml").read_text())
+    params["paths"]["detections_dir"] = str(tmp_path / "detections")  # no previous output
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    kill_mid_write("stages.detect", tmp_path / "params.yaml", tmp_path / "detections" / "car.zarr",
+                   args=("--group", "car"))  # fmt: skip
+    assert not (tmp_path / "detections" / "car.zarr").exists()
+    assert not (tmp_path / "detections" / "car_txt").exists(), "a killed first run left a partial car_txt"
+
+
+def test_evaluate_killed_mid_write(world: Path) -> None:
+    """evaluate's outputs -- the merged result files, detection.json, the PR curves -- stay the previous
+    complete ones (or absent) when it is killed while writing result files or while writing the curves."""
+    if not (world / "detections" / "car.zarr").exists():
+        _clouds(world)
+        _detector_model(world)
+        importlib.import_module("stages.detect").main(["--params", str(world / "params.yaml"), "--group", "car"])
+    params = world / "params.yaml"
+    outs = (world / "results", world / "metrics" / "detection.json", world / "plots" / "detection")
+    staged = (world / ".results.tmp", world / "metrics" / ".detection.json.tmp", world / "plots" / ".detection.tmp")
+    kills = (("pipeline.kitti.labels:write_labels", staged[0]), ("stages.evaluate:pr_rows", staged[2]))
+
+    def state() -> list[dict[str, str] | None]:
+        return [fingerprint(p) for p in outs]
+
+    def rerun() -> None:
+        importlib.import_module("stages.evaluate").main(["--params", str(params)])
+        assert [p.stem for p in (world / "results" / "val").glob("*.txt")] == \
+            StoreReader(world / "detections" / "car.zarr", DETECTIONS).split("val").frame_ids  # fmt: skip
+        assert (world / "plots" / "detection" / "pr_Car.json").is_file()
+        assert "headline" in json.loads((world / "metrics" / "detection.json").read_text())
+        assert not any(p.exists() for p in staged), "the re-run left (or did not clean) a staging path"
+
+    assert state() == [None] * 3
+    for hook, temporary in kills:
+        kill_mid_write("stages.evaluate", params, outs[0], hook=hook, temporary=temporary)
+        assert state() == [None] * 3, f"a first run killed after {hook} left something at a declared path"
+    rerun()
+    before = state()
+    for hook, temporary in kills:
+        kill_mid_write("stages.evaluate", params, outs[0], hook=hook, temporary=temporary)
+        assert state() == before, f"a re-run killed after {hook} changed the previous complete outputs"
+    rerun()
+    assert state() == before  # evaluation is deterministic
