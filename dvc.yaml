@@ -527,6 +527,7 @@ stages:
         - pipeline/detector/coder.py
         - pipeline/detector/config.py
         - pipeline/detector/data.py
+        - pipeline/detector/diagnostics.py
         - pipeline/detector/losses.py
         - pipeline/detector/model.py
         - pipeline/detector/network.py

@@ -208,18 +208,20 @@ def rcnn_loss(phase: nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor
 
 
 @torch.no_grad()
-def detect_batch(rpn: RPN, rcnn: RCNNNet, points: torch.Tensor, raw: torch.Tensor,
-                 cfg: DetectConfig) -> list[dict[str, np.ndarray]]:  # fmt: skip
+def detect_batch(rpn: RPN, rcnn: RCNNNet, points: torch.Tensor, raw: torch.Tensor, cfg: DetectConfig,
+                 proposals: bool = False) -> list[dict[str, np.ndarray]]:  # fmt: skip
     """Eval-mode detection of (B, N, C) inputs: per frame ``boxes`` (D, 7), ``score`` (D,) probability,
-    ``cls`` (D,) class index, best first, after the score threshold and per-class rotated BEV NMS."""
+    ``cls`` (D,) class index, best first, after the score threshold and per-class rotated BEV NMS.
+    With ``proposals``, also ``proposals`` (P, 7): the RPN's boxes after its NMS (the RCNN's RoIs)."""
     net = rpn.cfg
     out, props = rpn_proposals(rpn, points, cfg.proposals)
     means = _mean_sizes(net)
     results = []
     for b, p in enumerate(props):
         rois = p["boxes"].float()
+        extra = {"proposals": rois.numpy().astype(np.float64)} if proposals else {}
         if len(rois) == 0:
-            results.append({"boxes": np.zeros((0, 7)), "score": np.zeros(0), "cls": np.zeros(0, np.int64)})
+            results.append({"boxes": np.zeros((0, 7)), "score": np.zeros(0), "cls": np.zeros(0, np.int64), **extra})
             continue
         seg = torch.sigmoid(out["cls"][b]).max(dim=1).values
         pts, f, empty = pool_rois(raw[b], point_extras(raw[b], seg, net), out["features"][b], rois, net)
@@ -237,7 +239,7 @@ def detect_batch(rpn: RPN, rcnn: RCNNNet, points: torch.Tensor, raw: torch.Tenso
                 keep_all.append(idx[nms_rotated(boxes[idx], s[idx], cfg.final_nms)])
         keep = np.concatenate(keep_all) if keep_all else np.zeros(0, np.int64)
         keep = keep[np.argsort(-s[keep], kind="stable")]
-        results.append({"boxes": boxes[keep], "score": s[keep], "cls": c[keep]})
+        results.append({"boxes": boxes[keep], "score": s[keep], "cls": c[keep], **extra})
     return results
 
 

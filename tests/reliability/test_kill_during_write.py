@@ -190,8 +190,6 @@ def test_detect_killed_mid_write(world: Path) -> None:
     assert sorted(p.name for p in (world / "detections" / "car_txt").iterdir()) == ["val"]
 
 
-@pytest.mark.xfail(strict=True, reason="detect writes its KITTI result files <group>_txt/<split>/<id>.txt in place, "
-                                       "frame by frame, not in a staging folder swapped in at the end")  # fmt: skip
 def test_detect_result_files_killed_mid_write(world: Path, tmp_path: Path) -> None:
     """detect's other declared output, ``<group>_txt``: absent after a first run killed mid-write."""
     _clouds(world)
