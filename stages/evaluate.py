@@ -6,7 +6,9 @@ Merges the groups' detections (``paths.detections_dir``/<group>.zarr) frame by f
 files ``paths.detection_results``/<split>/<id>.txt (every split but train: a submission-ready
 set for test), evaluates val against the frames store's labels with the devkit's rules (R11 and R40,
 strict and loose overlaps, bbox / bev / 3d / aos, the classes of the trained groups) and writes
-``paths.metrics_dir``/detection.json (AP with ``n_valid_gt`` beside it, the height limits used) and
+``paths.metrics_dir``/detection.json (AP with ``n_valid_gt`` beside it, the height limits used, and
+``recall_val``: per group, the val GT recall at 3D IoU 0.5 / 0.7 by the RPN's proposals and by the
+final detections, as stage detect measured it) and
 precision-recall curves under ``paths.plots_dir``/detection/. For synthetic data rendered at
 ``data.synth.scale``, the 2D minimum heights of easy / moderate / hard (40 / 25 / 25 px) are scaled by
 it, so "moderate" selects the same objects as at full resolution; the output says so. Every output is
@@ -102,7 +104,10 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
     note = (f"2D minimum heights {min_height} px: the devkit's {list(MIN_HEIGHT)} scaled by data.synth.scale={scale}"
             if scale != 1.0 else f"2D minimum heights {list(MIN_HEIGHT)} px (the devkit's)")  # fmt: skip
     curves = result.pop("curves")
+    # where the detector loses its objects: val GT recall by the RPN's proposals and by the detections
+    recall = {g: stores[g].attrs.get("summary", {}).get("val", {}).get("recall") for g in groups}
     metrics = {"classes": eval_classes, "groups": groups, "height_rule": note, "seconds_per_frame": seconds,
+               "recall_val": recall,
                "headline": {c: {f"{m}_{r}_{s}_moderate": result["ap"][c][s][m][r]["moderate"]
                                 for m in ("bev", "3d") for r in ("R11", "R40") for s in ("strict", "loose")}
                             for c in eval_classes},

@@ -12,7 +12,7 @@ import yaml
 
 from pipeline.detector.data import DetectorInputError
 from pipeline.detector.lidar_clouds import write_lidar_clouds
-from pipeline.kitti.labels import Labels, labels_to_columns
+from pipeline.kitti.labels import Labels, columns_to_labels, labels_to_columns
 from pipeline.store import DETECTIONS, FRAMES, StoreReader, StoreWriter
 from pipeline.train.errors import CheckpointError
 from stages import detect, evaluate, train_detector
@@ -103,6 +103,14 @@ def test_train_detect_evaluate(workdir: Path) -> None:
     assert metrics["headline"]["Car"].keys() >= {"3d_R40_loose_moderate", "bev_R11_strict_moderate"}
     assert (workdir / "plots" / "detection" / "pr_Car.json").is_file()
     assert sorted(p.name for p in (workdir / "results" / "val").glob("*.txt")) == ["v00000.txt", "v00001.txt"]
+    # the recall of the val GT boxes by the RPN's proposals and by the detections, counted over every GT Car
+    frames = StoreReader(workdir / "frames.zarr", FRAMES).split("val")
+    n_gt = sum(int(np.sum(columns_to_labels(frames.ragged("labels", i, "values"), frames.ragged("labels", i, "type")).type
+                          == "Car")) for i in range(len(frames)))  # fmt: skip
+    recall = saved["recall_val"]["car"]
+    assert n_gt > 0 and recall["proposals"]["gt"] == recall["detections"]["gt"] == n_gt
+    for r in recall.values():
+        assert 0 <= r["recall_0.7"] <= r["recall_0.5"] <= 1
 
 
 def test_confidence_model_refuses_clouds_without_confidence(workdir: Path, tmp_path: Path) -> None:
