@@ -4,11 +4,12 @@ data:
   splits:
   - train
   - val
+  - test
   synth:
     seed: 0
     n_train: 200
     n_val: 70
-    n_test: 0
+    n_test: 10
     scale: 0.5
     cars_min: 2
     cars_max: 10

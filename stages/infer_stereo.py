@@ -1,5 +1,6 @@
-"""Stage infer_stereo: disparity and confidence for every train and val frame, per class group, and
-the stereo measurements on the val split.
+"""Stage infer_stereo: disparity and confidence for every train, val and test frame (of the splits the
+test-time masks store has: masks=labels has none for unlabelled test frames), per class group, and the
+stereo measurements on the val split.
 
     python -m stages.infer_stereo      # reads params.yaml: profile.stereo_groups/shard_mb/stereo.device,
                                        # masks, class_groups, stereo_eval
@@ -30,7 +31,7 @@ from pipeline.eval.stereo_baselines import SgbmSettings
 from pipeline.jsonio import to_jsonable, write_json
 from pipeline.stereo.persist import load_stereo_model
 from pipeline.stereo.run import evaluate_baselines, infer_store
-from pipeline.store import FRAMES, StoreReader
+from pipeline.store import FRAMES, MASKS, StoreReader
 from stages.config import (
     MasksConfig,
     PathsConfig,
@@ -106,7 +107,10 @@ def main(argv: list[str] | None = None) -> None:
     if not Path(masks.store).exists():
         raise FileNotFoundError(f"masks={masks.name}: test-time mask store {masks.store} does not exist")
     frames = StoreReader(paths.frames, FRAMES)
-    splits: list[str] = [s for s in ("train", "val") if s in frames.splits]
+    mask_splits = set(StoreReader(masks.store, MASKS).splits)
+    splits: list[str] = [s for s in ("train", "val", "test") if s in frames.splits and s in mask_splits]
+    for s in sorted(set(frames.splits) - mask_splits):  # e.g. masks=labels: unlabelled test frames have no GT masks
+        print(f"infer_stereo: split {s!r} left out: the masks={masks.name} store {masks.store} has no masks for it")
     n_val = len(frames.split("val")) if "val" in splits else 0
     if n_val == 0:
         raise ValueError(f"{paths.frames}: the val split is missing or has no frames; infer_stereo scores the "

@@ -7,8 +7,10 @@ Reads the merged result files that stage evaluate writes for every split but tra
 per frame, 16 fields, known classes, finite values, 2D boxes inside each frame's image, positive sizes;
 for ``data=kitti`` exactly 7,518 frames, see :mod:`pipeline.kitti.submission`) and writes the archive the
 KITTI server takes. Without a test split in the frames store (``data.splits`` has no ``test``, as in the
-default synthetic profile with ``data.synth.n_test: 0``) it writes only a note into the output folder
-(DVC needs the declared output to exist), as stage synthesize does for ``data=kitti``.
+synthetic data with ``data.synth.n_test: 0``) it writes only a note into the output folder
+(DVC needs the declared output to exist), as stage synthesize does for ``data=kitti``; the same when
+the detect stage wrote no test results at all (the test-time masks have no test split: ``masks=labels``).
+A test results folder that misses frames is an error.
 """
 
 from __future__ import annotations
@@ -48,10 +50,17 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
                                     "submit. Add test to data.splits (synthetic data: and data.synth.n_test > 0).\n")  # fmt: skip
         print(f"submission: {paths.frames} has no test split; no archive written")
         return {}
+    results = Path(paths.detection_results) / "test"
+    if not results.is_dir():  # e.g. masks=labels: no GT masks for unlabelled frames, so no test clouds
+        (out_dir / NOTE).write_text(f"{results} does not exist: the detect stage had no test clouds (the "
+                                    "test-time masks store has no test split, as with masks=labels); nothing "
+                                    "to submit.\n")  # fmt: skip
+        print(f"submission: no test results in {results}; no archive written")
+        return {}
     test = frames.split("test")
     shapes = {fid: test.image_shape(i) for i, fid in enumerate(test.frame_ids)}
     out = out_dir / f"{cfg.name}.zip"
-    summary = write_submission(Path(paths.detection_results) / "test", out, test.frame_ids, shapes,
+    summary = write_submission(results, out, test.frame_ids, shapes,
                                expected_frames=KITTI_TEST_FRAMES if data_name == "kitti" else None)  # fmt: skip
     result = summary.as_dict()
     print(f"submission: {result['frames']} test frames, {result['total_detections']} detections "

@@ -8,6 +8,7 @@ import os
 import re
 import shutil
 import subprocess
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -21,7 +22,8 @@ ROOT = Path(__file__).resolve().parents[2]
 # The tiny stereo network (two training steps) predicts no valid disparity, so stereo clouds would be
 # empty and the detector would have nothing to train on: the smoke run's clouds come from the LiDAR
 # (clouds.source=lidar, the upper-bound source). Stereo clouds are built and checked in tests/clouds.
-TINY = ["profile=tiny", "data.synth.n_train=4", "data.synth.n_val=2", "data.synth.scale=0.25", "clouds.source=lidar"]
+TINY = ["profile=tiny", "data.synth.n_train=4", "data.synth.n_val=2", "data.synth.n_test=2",
+        "data.synth.scale=0.25", "clouds.source=lidar"]
 
 
 def _run(args: list[str], cwd: Path) -> str:
@@ -96,13 +98,17 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
     assert 0 <= det["ap"]["Car"]["loose"]["3d"]["R40"]["moderate"] <= 100
     assert det["seconds_per_frame"]["car_val"] > 0
     assert (data / "plots/detection/pr_Car.json").is_file()
-    # the report of the run, and the submission stage's note (the tiny data has no test split)
+    # the report of the run, and the submission archive of the unlabelled test split
     report = (data / "report/report.md").read_text()
     assert "Table IV" in report and (data / "report/pr_Car.png").is_file()
     assert (data / "report/bev_car_000004.png").is_file() and "![bev_car_000004.png]" in report
     # Fig. 5 needs scored pixels, which the untrained tiny network may not give: drawn, or skipped with the reason
     assert (data / "report/fig5_confidence_car.png").is_file() or "skipped fig5: no confidence bins" in report
-    assert (data / "submission/NO_TEST_SPLIT.txt").is_file()
+    test_ids = (data / "raw/synthetic/ImageSets/test.txt").read_text().split()
+    assert len(test_ids) == 2 and sorted(p.stem for p in (data / "derived/kitti_results/test").glob("*.txt")) == test_ids
+    name = yaml.safe_load((project / "params.yaml").read_text())["submission"]["name"]
+    with zipfile.ZipFile(data / "submission" / f"{name}.zip") as archive:
+        assert sorted(archive.namelist()) == [f"{i}.txt" for i in test_ids]
 
 
 def test_second_repro_runs_nothing(project: Path) -> None:

@@ -3,6 +3,7 @@ submission packs result files of that split (hand-made here: the detector stages
 
 from __future__ import annotations
 
+import shutil
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -77,6 +78,21 @@ def test_submission_stage_writes_the_archive_and_refuses_bad_files(world: Path) 
     params["data"]["name"] = "kitti"
     _write_results(world, [car, ""])
     with pytest.raises(KittiFormatError, match="lists 2 frames, the server expects 7518"):
+        submission.run(params)
+
+
+def test_no_test_results_gives_a_note_and_a_missing_frame_an_error(world: Path) -> None:
+    """masks=labels leaves the unlabelled test frames without clouds: no results folder, a note; a folder
+    that lacks a frame's file is an error naming it."""
+    params = yaml.safe_load((world / "params.yaml").read_text())
+    results = Path(params["paths"]["detection_results"]) / "test"
+    shutil.rmtree(results, ignore_errors=True)
+    assert submission.run(params) == {}
+    note = (Path(params["submission"]["dir"]) / submission.NOTE).read_text()
+    assert str(results) in note and "masks=labels" in note
+    _write_results(world, [""])
+    (results / "000001.txt").unlink(missing_ok=True)
+    with pytest.raises(KittiFormatError, match=r"test/000001\.txt.*result file missing"):
         submission.run(params)
 
 
