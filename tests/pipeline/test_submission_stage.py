@@ -111,10 +111,10 @@ def test_without_a_test_split_the_stage_writes_a_note(tmp_path: Path, world: Pat
 
 def test_evaluate_writes_test_results_that_the_submission_accepts(tmp_path: Path, kitti_calib: Any) -> None:
     """detect's stores (val and test) -> evaluate's merged result files -> a valid archive (W x H image)."""
+    from pipeline.geometry.boxes import image_boxes
     from pipeline.kitti.labels import Labels, labels_to_columns
     from pipeline.store import DETECTIONS, StoreWriter
     from stages import evaluate
-    from pipeline.geometry.boxes import image_boxes
 
     h, w = 375, 1242
     boxes = np.array([[1.5, 1.6, 3.9, 1.0, 1.65, 20.0, 0.3], [1.5, 1.6, 3.9, -9.0, 1.65, 10.0, 1.2]], np.float32)
