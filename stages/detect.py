@@ -5,8 +5,8 @@
 Writes ``paths.detections_dir``/<group>.zarr (DETECTIONS schema: boxes, 2D boxes, alpha, score, class, and
 the seconds per frame) and KITTI result files ``paths.detections_dir``/<group>_txt/<split>/<id>.txt
 (16 fields with the score; an empty file for a frame without detections), both built at temporary
-paths and moved into place once complete, so a killed run leaves the previous outputs or none. Input sampling is seeded per
-frame (``seed``, frame index), so detection is deterministic. A frame whose cloud has no point in the
+paths and moved into place once complete, so a killed run leaves the previous outputs or none. Input
+sampling is seeded per frame (``seed``, frame index), so detection is deterministic. A frame whose cloud has no point in the
 area scope gets no detections (counted, printed, in the store's attributes). A model trained with the
 confidence channel refuses clouds whose 4th channel holds something else. A detection whose projected
 box lies wholly outside the left image (zero width or height after clipping) is dropped and counted: KITTI
@@ -92,11 +92,10 @@ def detect(group: str, params: dict[str, Any]) -> dict[str, Any]:
                     r = {"boxes": np.zeros((0, 7)), "score": np.zeros(0), "cls": np.zeros(0, np.int64),
                          "proposals": np.zeros((0, 7))}  # fmt: skip
                 dt = time.perf_counter() - t
+                proposals = r.pop("proposals")
                 if data.has_labels:
-                    recall["proposals"].add(sample["boxes"], r.pop("proposals"))
+                    recall["proposals"].add(sample["boxes"], proposals)
                     recall["detections"].add(sample["boxes"], r["boxes"])
-                else:
-                    r.pop("proposals")
                 seconds.append(dt)
                 calib = Calibration.from_array(fsplit.frame("calib", i))
                 bbox = image_boxes(r["boxes"], calib, fsplit.image_shape(i))
