@@ -78,6 +78,14 @@ def _params(root: Path) -> dict[str, Any]:
     return yaml.safe_load((root / "params.yaml").read_text())
 
 
+@pytest.fixture()
+def trained(workdir: Path) -> Path:
+    """``workdir`` with its trained model: the one of test_train_detect_evaluate, else trained here."""
+    if not (workdir / "models" / "car.pt").exists():
+        train_detector.train("car", _params(workdir))
+    return workdir
+
+
 def test_train_detect_evaluate(workdir: Path) -> None:
     params = _params(workdir)
     train_detector.train("car", params)
@@ -113,11 +121,9 @@ def test_train_detect_evaluate(workdir: Path) -> None:
         assert 0 <= r["recall_0.7"] <= r["recall_0.5"] <= 1
 
 
-def test_confidence_model_refuses_clouds_without_confidence(workdir: Path, tmp_path: Path) -> None:
-    params = _params(workdir)
-    model = workdir / "models" / "car.pt"
-    if not model.exists():
-        pytest.skip("needs the trained model of test_train_detect_evaluate")
+def test_confidence_model_refuses_clouds_without_confidence(trained: Path, tmp_path: Path) -> None:
+    params = _params(trained)
+    model = trained / "models" / "car.pt"
     from pipeline.detector.model import load_detector, save_detector
 
     m, meta = load_detector(model)
@@ -181,11 +187,10 @@ def test_training_killed_after_the_rpn_resumes_to_the_same_model(workdir: Path, 
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_an_empty_cloud_gets_no_detections_and_is_counted(workdir: Path, tmp_path: Path) -> None:
+def test_an_empty_cloud_gets_no_detections_and_is_counted(trained: Path, tmp_path: Path) -> None:
     from pipeline.store import CLOUDS
 
-    if not (workdir / "models" / "car.pt").exists():
-        pytest.skip("needs the trained model of test_train_detect_evaluate")
+    workdir = trained
     src = StoreReader(workdir / "clouds" / "car.zarr", CLOUDS)
     out = tmp_path / "clouds" / "car.zarr"
     with StoreWriter(
