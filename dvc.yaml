@@ -584,6 +584,7 @@ stages:
       - pipeline/geometry/calibration.py
       - pipeline/geometry/frames.py
       - pipeline/geometry/iou.py
+      - pipeline/jsonio.py
       - pipeline/kitti/__init__.py
       - pipeline/kitti/errors.py
       - pipeline/kitti/labels.py

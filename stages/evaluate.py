@@ -19,7 +19,6 @@ run leaves the previous outputs (or none).
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.eval.kitti import DIFFICULTIES, MIN_HEIGHT, evaluate, format_summary
+from pipeline.jsonio import write_json
 from pipeline.kitti.labels import Labels, columns_to_labels, write_labels
 from pipeline.store import DETECTIONS, FRAMES, StoreReader, replace_dir
 from stages.config import PathsConfig, ProfileConfig, load_section, read_params, stage_parser
@@ -106,16 +106,11 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
     curves = result.pop("curves")
     # where the detector loses its objects: val GT recall by the RPN's proposals and by the detections
     recall = {g: stores[g].attrs.get("summary", {}).get("val", {}).get("recall") for g in groups}
-    metrics = {"classes": eval_classes, "groups": groups, "height_rule": note, "seconds_per_frame": seconds,
-               "recall_val": recall,
+    metrics = {"classes": eval_classes, "groups": groups, "height_rule": note, "recall_val": recall,
                "headline": {c: {f"{m}_{r}_{s}_moderate": result["ap"][c][s][m][r]["moderate"]
                                 for m in ("bev", "3d") for r in ("R11", "R40") for s in ("strict", "loose")}
                             for c in eval_classes},
                **result}  # fmt: skip
-    metrics_file = Path(paths.metrics_dir) / "detection.json"
-    metrics_tmp = metrics_file.with_name(f".{metrics_file.name}.tmp")
-    metrics_file.parent.mkdir(parents=True, exist_ok=True)
-    metrics_tmp.write_text(json.dumps(metrics, indent=1) + "\n")
     plots = Path(paths.plots_dir) / "detection"
     plots_tmp = plots.with_name(f".{plots.name}.tmp")
     shutil.rmtree(plots_tmp, ignore_errors=True)
@@ -125,8 +120,10 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
     # every output complete: move them into place (each a rename)
     replace_dir(staging, out_dir)
     replace_dir(plots_tmp, plots)
-    os.replace(metrics_tmp, metrics_file)
+    write_json(Path(paths.metrics_dir) / "detection.json", metrics)  # last, in one rename
     print(f"evaluate: {result['n_frames']} val frames; {note}")
+    # wall-clock timings stay out of the committed metrics (they differ on every run)
+    print("detect seconds per frame: " + ", ".join(f"{k} {v:.3f}" for k, v in seconds.items()))
     print(format_summary(result))
     for c in eval_classes:
         print(f"{c} n_valid_gt: " + ", ".join(f"{d} {result['n_valid_gt'][c][d]}" for d in DIFFICULTIES))

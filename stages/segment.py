@@ -46,8 +46,8 @@ def main(argv: list[str] | None = None) -> None:
                            eval_split="val", groups=groups, device=device,
                            shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
     result.update(masks="learned", network={"classes": list(model.config.classes), "width": model.config.width,
-                                            "levels": model.config.levels, "train_steps": meta.get("steps"),
-                                            "train_seconds": meta.get("train_seconds")})  # fmt: skip
+                                            "levels": model.config.levels, "train_steps": meta.get("steps")})  # fmt: skip
+    # (the training's wall-clock seconds stay in the model file's metadata, out of the committed metrics)
     write_json(Path(paths.metrics_dir) / "segmentation.json", result)
     print(json.dumps(to_jsonable({k: result.get(k) for k in ("iou", "miou_objects", "foreground")}), indent=2))
 

@@ -108,6 +108,7 @@ def test_train_detect_evaluate(workdir: Path) -> None:
         saved["classes"] == ["Car"] and "n_valid_gt" in saved and "scaled by data.synth.scale" in saved["height_rule"]
     )
     assert saved["min_height"] == [40 * 0.5, 25 * 0.5, 25 * 0.5]
+    assert "seconds_per_frame" not in saved  # timings stay out of the committed metrics
     assert metrics["headline"]["Car"].keys() >= {"3d_R40_loose_moderate", "bev_R11_strict_moderate"}
     assert (workdir / "plots" / "detection" / "pr_Car.json").is_file()
     assert sorted(p.name for p in (workdir / "results" / "val").glob("*.txt")) == ["v00000.txt", "v00001.txt"]

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from pipeline.store import DETECTIONS, StoreReader
 from stages.compose_params import compose
 from tests.stage_deps import import_closure, stage_modules
 from tests.stage_params import stages_reached
@@ -96,7 +97,8 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
     assert "scaled by data.synth.scale=0.25" in det["height_rule"]
     assert set(det["n_valid_gt"]["Car"]) == {"easy", "moderate", "hard"}
     assert 0 <= det["ap"]["Car"]["loose"]["3d"]["R40"]["moderate"] <= 100
-    assert det["seconds_per_frame"]["car_val"] > 0
+    assert "seconds_per_frame" not in det  # timings live in the detections store, not in git
+    assert StoreReader(data / "derived/detections/car.zarr", DETECTIONS).attrs["summary"]["val"]["seconds_per_frame"] > 0
     assert (data / "plots/detection/pr_Car.json").is_file()
     # the report of the run, and the submission archive of the unlabelled test split
     report = (data / "report/report.md").read_text()
