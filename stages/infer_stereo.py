@@ -111,6 +111,9 @@ def main(argv: list[str] | None = None) -> None:
     splits: list[str] = [s for s in ("train", "val", "test") if s in frames.splits and s in mask_splits]
     for s in sorted(set(frames.splits) - mask_splits):  # e.g. masks=labels: unlabelled test frames have no GT masks
         print(f"infer_stereo: split {s!r} left out: the masks={masks.name} store {masks.store} has no masks for it")
+    if "val" in frames.splits and "val" not in mask_splits:
+        raise ValueError(f"masks={masks.name}: the test-time mask store {masks.store} has no val split; "
+                         f"infer_stereo scores the stereo networks on val (re-run the stage that writes it)")  # fmt: skip
     n_val = len(frames.split("val")) if "val" in splits else 0
     if n_val == 0:
         raise ValueError(f"{paths.frames}: the val split is missing or has no frames; infer_stereo scores the "

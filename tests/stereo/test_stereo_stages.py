@@ -112,6 +112,16 @@ def test_empty_val_split_is_a_clear_error(project: Path, tmp_path: Path, monkeyp
     ingest.main(["--params", "params.yaml"])
     with pytest.raises(ValueError, match="val split is missing or has no frames"):
         infer_stage.main(["--params", "params.yaml"])
+    # a test-time masks store without val (built from the train-only frames) beside frames with val
+    params["paths"]["masks_gt"] = str(tmp_path / "masks_train.zarr")
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    mask_gt.main(["--params", "params.yaml"])
+    params["data"]["splits"] = ["train", "val"]
+    params["masks"]["store"] = params["paths"]["masks_gt"]
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    ingest.main(["--params", "params.yaml"])
+    with pytest.raises(ValueError, match=r"masks=labels: the test-time mask store .*masks_train.zarr has no val split"):
+        infer_stage.main(["--params", "params.yaml"])
 
 
 def test_train_stage_logs_dense_val_metrics_and_epoch_lines(in_project: Path, capsys: pytest.CaptureFixture[str]) -> None:
