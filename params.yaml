@@ -71,6 +71,7 @@ profile:
     warmup_steps: 0
     lr_schedule: step
     level_diagnostic_frames: 4
+    first_level: 0
     levels: null
     ema_decay: null
     checkpoint_every: 50

@@ -83,7 +83,8 @@ class StereoTrainConfig:
     warmup_steps: int = 0  # linear LR warm-up (steps); with lr_schedule "cosine" a per-step schedule
     lr_schedule: str = "step"  # "step": x gamma at epoch milestones | "cosine": to 0 over the run
     level_diagnostic_frames: int = 4  # val frames of the per-level EPE diagnostic (0: off)
-    levels: int | None = None  # pyramid levels used, coarse to fine (None: every level of stereo.model.corr_range)
+    levels: int | None = None  # pyramid levels decoded from first_level on (None: down to the finest)
+    first_level: int = 0  # coarse pyramid levels not decoded (0: from stride 64, as published; 1: from 32)
 
 
 @dataclass(frozen=True)

@@ -56,22 +56,30 @@ from stages.config import (
 VAL_PREFIX = "val_dense/"
 
 
+def decoded_levels(train: StereoTrainConfig) -> slice:
+    """The pyramid levels the network decodes, as a slice of the per-level lists of the stereo group
+    (``corr_range``, ``level_weights``): ``first_level`` skips coarse levels, ``levels`` keeps that
+    many from there (None: down to the finest)."""
+    stop = None if train.levels is None else train.first_level + train.levels
+    return slice(train.first_level, stop)
+
+
 def net_config(stereo: StereoConfig, train: StereoTrainConfig) -> StereoNetConfig:
     """The network: structure from the stereo group, size from the profile (``profile.stereo``): its
-    ``levels`` keeps the first (coarsest) levels of ``stereo.model.corr_range``, e.g. 5 of the
+    ``first_level`` and ``levels`` pick the decoded levels of ``stereo.model.corr_range``, e.g. 5 of the
     published 6 for a stride-4 output at half the training cost."""
     return StereoNetConfig(
-        width=train.width, split=stereo.model.split, corr_range=tuple(stereo.model.corr_range[: train.levels]),
+        width=train.width, split=stereo.model.split, corr_range=tuple(stereo.model.corr_range[decoded_levels(train)]),
         tree_levels=tuple(train.tree_levels), decoder_channels=train.decoder_channels,
         confidence=stereo.model.confidence,  # type: ignore[arg-type]
-        fuse_embeddings=stereo.model.fuse_embeddings,
+        fuse_embeddings=stereo.model.fuse_embeddings, first_level=train.first_level,
     )  # fmt: skip
 
 
-def make_loss(stereo: StereoConfig, levels: int | None = None) -> Any:
-    """The training loss; ``levels`` (``profile.stereo.levels``) keeps the first level weights."""
+def make_loss(stereo: StereoConfig, levels: slice = slice(None)) -> Any:
+    """The training loss; ``levels`` (:func:`decoded_levels`) picks the level weights of the decoded levels."""
     loss_cfg = stereo.loss
-    level_weights = list(loss_cfg.level_weights[:levels])
+    level_weights = list(loss_cfg.level_weights[levels])
 
     def loss_fn(model: torch.nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         out = model(batch["left"], batch["right"], batch["fg"])
@@ -199,7 +207,7 @@ def train(group: str, params: dict[str, Any]) -> None:
     reporter = EpochReporter(tcfg.epochs * (len(train_set) // tcfg.batch_size), tcfg.epochs) if main else None
     try:
         result = fit(
-            model, train_set, make_loss(stereo, tcfg.levels), schedule, ckpt_dir,
+            model, train_set, make_loss(stereo, decoded_levels(tcfg)), schedule, ckpt_dir,
             logger=MetricLogger(Path(paths.logs_dir) / f"stereo_{group}") if main else None,
             val_fn=make_validation(val_set, ev.far_depth, tcfg.level_diagnostic_frames,
                                    reporter.on_epoch if reporter else None, ev.d1_abs_px, ev.d1_rel),

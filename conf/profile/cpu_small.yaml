@@ -18,7 +18,8 @@ stereo:
   warmup_steps: 0           # linear LR warm-up; > 0 or lr_schedule cosine: the LR changes every step
   lr_schedule: step         # step: x gamma at the epoch milestones | cosine: decay to 0 over the run
   level_diagnostic_frames: 4  # val frames of the per-level EPE diagnostic in the training log
-  levels: null               # pyramid levels used, coarse to fine (null: all of stereo.model.corr_range)
+  first_level: 0            # coarse pyramid levels not decoded (0: from stride 64 as published; 1: from 32)
+  levels: null               # pyramid levels decoded from first_level on (null: down to the finest)
   ema_decay: null           # e.g. 0.99: validate and keep a moving average of the weights
   checkpoint_every: 50      # steps
   log_every: 5

@@ -18,7 +18,8 @@ stereo:
   warmup_steps: 0
   lr_schedule: step
   level_diagnostic_frames: 4
-  levels: null               # pyramid levels used, coarse to fine (null: all of stereo.model.corr_range)
+  first_level: 0            # coarse pyramid levels not decoded (0: from stride 64 as published; 1: from 32)
+  levels: null               # pyramid levels decoded from first_level on (null: down to the finest)
   ema_decay: null
   checkpoint_every: 500
   log_every: 20

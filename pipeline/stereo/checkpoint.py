@@ -135,7 +135,7 @@ def map_hd3_state_dict(state_dict: Mapping[str, torch.Tensor], model: nn.Module,
         if any("dc_conv" in k for k in state_dict):
             parts.append("  hint: context-module checkpoints (hd3sc_*) are not supported; use hd3s_*")
         if mismatched:
-            parts.append("  hint: only width 1.0, the DLA-34 depth and corr_range (4,)*6 match HD3")
+            parts.append("  hint: only width 1.0, the DLA-34 depth and corr_range (4,)*6 from stride 64 match HD3")
         raise HD3CheckpointError("\n".join(parts))
     for k in own:  # BN counters absent from very old checkpoints: start them at zero
         mapped.setdefault(k, torch.zeros_like(own[k]))
@@ -151,6 +151,10 @@ def load_hd3_checkpoint(model: nn.Module, checkpoint: Mapping[str, Any], source:
     state = checkpoint.get("state_dict", checkpoint)
     if not isinstance(state, Mapping) or not all(torch.is_tensor(v) for v in state.values()):
         raise HD3CheckpointError(f"{source}: expected a state dict of tensors (or a dict with 'state_dict')")
+    first_level = getattr(getattr(model, "config", None), "first_level", 0)
+    if first_level:
+        raise HD3CheckpointError(f"{source}: HD3's decoders start at stride 64; this model skips {first_level} "
+                                 f"coarse level(s) (profile.stereo.first_level must be 0 to load it)")  # fmt: skip
     model.load_state_dict(map_hd3_state_dict(state, model, source), strict=True)
 
 

@@ -22,7 +22,12 @@ Embeddings: by default each decoder reads its *own* chain's previous embedding, 
 ("E^{l-1}_fg or E^{l-1}_bg"); ``fuse_embeddings=True`` instead feeds both decoders the mask-fused
 embedding.
 
-Shape glossary: B batch, H x W input (multiples of 64), h_l x w_l = (H, W) / 2 ** (6 - l), K bins.
+With ``first_level`` f > 0 the f coarsest levels are not decoded: the backbone still aggregates its
+coarser maps into the finer ones, but decoding starts at stride 2 ** (6 - f) with no prior, as level
+0 does (for small images, where the stride-64 level is a few pixels high and learns nothing).
+
+Shape glossary: B batch, H x W input (multiples of 64), h_l x w_l = (H, W) / 2 ** (6 - f - l), K bins
+(l counts the decoded levels).
 """
 
 from __future__ import annotations
@@ -51,6 +56,8 @@ class StereoNetConfig:
     split: two density decoders (foreground, background) per level instead of one.
     corr_range: correlation radius R per level, coarse to fine; its length is the number of levels
         (published stereo: six levels of 4, output at stride 2).
+    first_level: pyramid levels skipped at the coarse end (0: decode from stride 64, as published;
+        1: from stride 32); ``corr_range`` lists the decoded levels only.
     tree_levels: DLA-34 depth per level (published (1, 1, 1, 2, 2, 1, 1)); smaller = shallower net.
     decoder_channels: hidden width of each density decoder at width 1.0 (scaled by ``width``).
     min_channels: lower bound of any scaled channel count.
@@ -66,10 +73,14 @@ class StereoNetConfig:
     min_channels: int = 4
     confidence: ConfidenceMode = "pair"
     fuse_embeddings: bool = False
+    first_level: int = 0
 
     def __post_init__(self) -> None:
-        if not 1 <= len(self.corr_range) <= COARSEST_LOG2_STRIDE:
-            raise ValueError(f"corr_range needs 1..6 levels, got {self.corr_range}")
+        if not 0 <= self.first_level < COARSEST_LOG2_STRIDE:
+            raise ValueError(f"first_level must be in 0..{COARSEST_LOG2_STRIDE - 1}, got {self.first_level}")
+        if not 1 <= len(self.corr_range) <= COARSEST_LOG2_STRIDE - self.first_level:
+            raise ValueError(f"corr_range needs 1..{COARSEST_LOG2_STRIDE - self.first_level} levels with "
+                             f"first_level {self.first_level}, got {self.corr_range}")  # fmt: skip
         if any(r < 1 for r in self.corr_range):
             raise ValueError(f"every correlation radius must be >= 1, got {self.corr_range}")
         if self.width <= 0:
@@ -84,11 +95,11 @@ class StereoNetConfig:
     @property
     def output_stride(self) -> int:
         """Stride of the finest predicted level (2 for the published six levels)."""
-        return int(2 ** (COARSEST_LOG2_STRIDE - self.num_levels + 1))
+        return level_stride(self.first_level + self.num_levels - 1)
 
 
 def level_stride(level: int) -> int:
-    """Stride (input pixels per level pixel) of pyramid level ``level`` (0 = coarsest, 64)."""
+    """Stride (input pixels per level pixel) of backbone pyramid level ``level`` (0 = coarsest, 64)."""
     return int(2 ** (COARSEST_LOG2_STRIDE - level))
 
 
@@ -156,7 +167,7 @@ class HD3Stereo(nn.Module):
     def __init__(self, config: StereoNetConfig | None = None) -> None:
         super().__init__()
         self.config = cfg = config if config is not None else StereoNetConfig()
-        self.backbone = DLAUpBackbone(cfg.width, cfg.tree_levels, cfg.min_channels, cfg.num_levels)
+        self.backbone = DLAUpBackbone(cfg.width, cfg.tree_levels, cfg.min_channels, cfg.first_level + cfg.num_levels)
         bins = [2 * r + 1 for r in cfg.corr_range]
         hidden = scale_channels(cfg.decoder_channels, cfg.width, cfg.min_channels)
         self.cost_bn = nn.ModuleList([nn.BatchNorm2d(k) for k in bins])
@@ -165,7 +176,7 @@ class HD3Stereo(nn.Module):
             levels = []
             for lvl, k in enumerate(bins):
                 # cost volume + left features + embedding of level l-1 (k channels) + disparity
-                cin = k if lvl == 0 else 2 * k + self.backbone.pyramid_channels[lvl] + 1
+                cin = k if lvl == 0 else 2 * k + self.backbone.pyramid_channels[cfg.first_level + lvl] + 1
                 embed = bins[lvl + 1] if lvl + 1 < len(bins) else 0
                 levels.append(DensityDecoder(cin, k, embed, hidden))
             chains.append(nn.ModuleList(levels))
@@ -205,14 +216,14 @@ class HD3Stereo(nn.Module):
                 raise ValueError("the split model needs fg_mask (B, 1, H, W)")
             fg = as_foreground_weight(fg_mask, left)
         b = left.shape[0]
-        feats = self.backbone(torch.cat([left, right], 0))
+        feats = self.backbone(torch.cat([left, right], 0))[cfg.first_level :]
         branches = [_Branch() for _ in self.decoders]
         out: dict[str, Any] = {"log_density": [], "disparity_levels": [], "prior_levels": [],
                                "strides": [], "fg_levels": []}
         prior = torch.zeros_like(feats[0][:b, :1])
         log_density = disp = torch.empty(0)
         for lvl in range(cfg.num_levels):
-            stride = level_stride(lvl)
+            stride = level_stride(cfg.first_level + lvl)
             ref, tar = feats[lvl][:b], feats[lvl][b:]
             if lvl > 0:
                 tar = warp_by_disparity(tar, prior)

@@ -127,6 +127,12 @@ def test_narrow_model_rejects_published_weights(published: dict[str, torch.Tenso
         load_hd3_checkpoint(HD3Stereo(StereoNetConfig(width=0.5)), published)
 
 
+def test_a_model_that_skips_coarse_levels_rejects_published_weights(published: dict[str, torch.Tensor]) -> None:
+    model = HD3Stereo(StereoNetConfig(width=1.0, first_level=1, corr_range=(4,) * 5))
+    with pytest.raises(HD3CheckpointError, match="first_level must be 0"):
+        load_hd3_checkpoint(model, published)
+
+
 def test_read_checkpoint_errors_name_the_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(HD3CheckpointError, match="not found"):
         read_hd3_checkpoint(tmp_path / "missing.pth")

@@ -87,6 +87,28 @@ def test_fewer_levels_end_at_a_coarser_stride_and_use_every_parameter() -> None:
     assert all(p.grad is not None for p in model.parameters())  # DDP needs no unused parameters
 
 
+@pytest.mark.parametrize("split", [False, True])
+def test_first_level_skips_the_coarse_levels_and_uses_every_parameter(split: bool) -> None:
+    model = HD3Stereo(StereoNetConfig(split=split, first_level=1, corr_range=(4, 4, 4, 4), **TINY))
+    assert model.config.output_stride == 4
+    out = model(*_images(), _blocky_mask())
+    assert out["strides"] == [32, 16, 8, 4]
+    assert out["log_density"][0].shape == (2, 9, H // 32, W // 32)
+    assert not out["prior_levels"][0].any()  # the first decoded level starts from no prior, as level 0 does
+    assert out["disparity"].shape == (2, 1, H, W)
+    out["disparity"].sum().backward()
+    # the stride-64 map still feeds the aggregation of the finer ones: no parameter is left unused
+    assert all(p.grad is not None for p in model.parameters())
+
+
+def test_first_level_and_levels_must_fit_the_pyramid() -> None:
+    with pytest.raises(ValueError, match="1..4 levels with first_level 2"):
+        StereoNetConfig(first_level=2, corr_range=(4,) * 5)
+    with pytest.raises(ValueError, match="first_level must be in 0..5"):
+        StereoNetConfig(first_level=6, corr_range=(4,))
+    assert StereoNetConfig(first_level=5, corr_range=(4,)).output_stride == 2
+
+
 def test_sync_split_decoders() -> None:
     split, _ = _split_and_single()
     split.sync_split_decoders()

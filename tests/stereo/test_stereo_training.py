@@ -18,7 +18,7 @@ from pipeline.train import TrainSchedule, fit, seed_everything
 from pipeline.train.loop import StepInfo
 from stages.compose_params import compose
 from stages.config import StereoConfig, StereoTrainConfig, load_section
-from stages.train_stereo import EpochReporter, make_loss, net_config
+from stages.train_stereo import EpochReporter, decoded_levels, make_loss, net_config
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -46,7 +46,7 @@ def test_a_few_tiny_steps_lower_the_val_loss(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     train = [_sample(rng) for _ in range(4)]
     val = torch.utils.data.default_collate([_sample(np.random.default_rng(99)) for _ in range(2)])
-    loss_fn = make_loss(stereo)
+    loss_fn = make_loss(stereo, decoded_levels(tcfg))
 
     def val_loss(m: torch.nn.Module) -> float:
         m.eval()
@@ -58,6 +58,18 @@ def test_a_few_tiny_steps_lower_the_val_loss(tmp_path: Path) -> None:
     fit(model, train, loss_fn, schedule, tmp_path / "ckpt", resume=False)
     after = val_loss(model)
     assert math.isfinite(before) and after < 0.9 * before, (before, after)
+
+
+def test_first_level_and_levels_pick_the_decoded_levels_of_the_stereo_group() -> None:
+    overrides = ["profile=cpu_small", "profile.stereo.first_level=1", "profile.stereo.levels=3",
+                 "stereo.model.corr_range=[1,2,3,4,5,6]"]  # fmt: skip
+    params = yaml.safe_load(compose(overrides, conf_dir=ROOT / "conf"))
+    tcfg = load_section(params, "profile.stereo", StereoTrainConfig)
+    assert [1, 2, 3, 4, 5, 6][decoded_levels(tcfg)] == [2, 3, 4]
+    config = net_config(load_section(params, "stereo", StereoConfig), tcfg)
+    assert config.first_level == 1 and config.corr_range == (2, 3, 4) and config.output_stride == 8
+    params["profile"]["stereo"]["levels"] = None  # down to the finest level
+    assert [1, 2, 3, 4, 5, 6][decoded_levels(load_section(params, "profile.stereo", StereoTrainConfig))] == [2, 3, 4, 5, 6]
 
 
 def test_warmup_and_cosine_lr_factors() -> None:
