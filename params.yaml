@@ -56,24 +56,22 @@ profile:
     - 1
     - 1
     decoder_channels: 128
-    epochs: 10
+    epochs: 30
     batch_size: 4
     lr: 0.0005
-    milestones:
-    - 7
-    - 9
+    milestones: []
     gamma: 0.5
     crop:
     - 128
     - 384
     swap_flip: true
-    grad_clip: null
-    warmup_steps: 0
-    lr_schedule: step
+    grad_clip: 5.0
+    warmup_steps: 50
+    lr_schedule: cosine
     level_diagnostic_frames: 4
-    first_level: 0
-    levels: null
-    ema_decay: null
+    first_level: 1
+    levels: 4
+    ema_decay: 0.99
     checkpoint_every: 50
     log_every: 5
     num_workers: 0
@@ -120,11 +118,11 @@ profile:
     - 10
     - 15
     rpn:
-      epochs: 9
+      epochs: 16
       batch_size: 4
       lr: 0.002
     rcnn:
-      epochs: 4
+      epochs: 7
       batch_size: 4
       lr: 0.002
     checkpoint_every: 50

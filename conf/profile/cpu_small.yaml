@@ -7,20 +7,24 @@ stereo:
   width: 0.25               # channel multiplier of the published HD3 (1.0)
   tree_levels: [1, 1, 1, 1, 1, 1, 1]
   decoder_channels: 128     # at width 1.0 (scaled by width)
-  epochs: 10
+  # The schedule below was measured against the published structure on this data (README, "Stereo"):
+  # at 1/2 resolution the stride-64 level is 3 rows high and learns nothing, so decoding starts at
+  # stride 32 and ends at stride 4 (4 levels, 0.57 s per step instead of 1.06 s), and the time saved
+  # buys steps; cosine decay after a warm-up, clipping and a weight average replace the step LR.
+  epochs: 30                # 1500 steps
   batch_size: 4
   lr: 5.0e-4
-  milestones: [7, 9]
+  milestones: []            # (lr_schedule step only)
   gamma: 0.5
   crop: [128, 384]          # pixels (h, w), multiples of 64
   swap_flip: true
-  grad_clip: null
-  warmup_steps: 0           # linear LR warm-up; > 0 or lr_schedule cosine: the LR changes every step
-  lr_schedule: step         # step: x gamma at the epoch milestones | cosine: decay to 0 over the run
+  grad_clip: 5.0            # max total gradient L2 norm
+  warmup_steps: 50          # linear LR warm-up; > 0 or lr_schedule cosine: the LR changes every step
+  lr_schedule: cosine       # step: x gamma at the epoch milestones | cosine: decay to 0 over the run
   level_diagnostic_frames: 4  # val frames of the per-level EPE diagnostic in the training log
-  first_level: 0            # coarse pyramid levels not decoded (0: from stride 64 as published; 1: from 32)
-  levels: null               # pyramid levels decoded from first_level on (null: down to the finest)
-  ema_decay: null           # e.g. 0.99: validate and keep a moving average of the weights
+  first_level: 1            # coarse pyramid levels not decoded (0: from stride 64 as published; 1: from 32)
+  levels: 4                 # pyramid levels decoded from first_level on (null: down to the finest)
+  ema_decay: 0.99           # validate and keep a moving average of the weights
   checkpoint_every: 50      # steps
   log_every: 5
   num_workers: 0
@@ -53,12 +57,12 @@ detector:                   # PointRCNN sizes and schedules (structure and const
   rcnn_nsample: 16          # (published 64; OpenPCDet 16)
   rois_per_frame: 32        # RCNN training RoIs per frame (published 64)
   gt_sample_range: [10, 15] # GT-sampling: randint(lo, hi) extra objects per frame (published 10..14)
-  rpn:                      # measured under load (1 thread): 1.9 s per step of 4 frames incl. augmentation
-    epochs: 9
+  rpn:                      # 0.87 s per step of 4 frames incl. augmentation on 2 idle cores (1 thread)
+    epochs: 16              # 800 steps: fitting 8 frames showed 450 too few (benchmarks/diag_detector_fit.py)
     batch_size: 4
     lr: 2.0e-3              # one-cycle maximum (published 0.002)
-  rcnn:                     # 1.2 s per step of 4 frames (RPN forward included)
-    epochs: 4
+  rcnn:                     # 0.9 s per step of 4 frames (RPN forward included)
+    epochs: 7
     batch_size: 4
     lr: 2.0e-3
   checkpoint_every: 50      # steps
