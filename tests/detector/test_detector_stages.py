@@ -188,6 +188,34 @@ def test_training_killed_after_the_rpn_resumes_to_the_same_model(workdir: Path, 
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow
+def test_training_under_torchrun_with_two_gloo_processes(trained: Path, tmp_path: Path) -> None:
+    """profile.detector.nproc=2: both phases train under DDP (the RCNN beside a frozen RPN), rank 0
+    writes a model with the single process's step counts, and detect runs on it."""
+    import os
+    import subprocess
+    import sys
+
+    from pipeline.detector.model import load_detector
+
+    params = _params(trained)
+    params["profile"]["detector"]["nproc"] = 2
+    params["paths"].update(detector_models=str(tmp_path / "models"), checkpoints_dir=str(tmp_path / "ckpt"),
+                           logs_dir=str(tmp_path / "logs"), detections_dir=str(tmp_path / "det"))  # fmt: skip
+    file = tmp_path / "params.yaml"
+    file.write_text(yaml.safe_dump(params))
+    cmd = [sys.executable, "-m", "stages.train_detector", "--group", "car", "--params", str(file)]
+    proc = subprocess.run(cmd, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr.decode()[-3000:]
+    _, meta = load_detector(tmp_path / "models" / "car.pt")
+    _, single = load_detector(trained / "models" / "car.pt")
+    assert (meta["rpn_steps"], meta["rcnn_steps"]) == (single["rpn_steps"], single["rcnn_steps"]) > (0, 0)
+    assert not (tmp_path / "ckpt" / "detector_car").exists()
+    assert (tmp_path / "logs" / "detector_car_rpn" / "metrics.json").is_file()
+    detect.detect("car", params)
+    assert len(list((tmp_path / "det" / "car_txt" / "val").glob("*.txt"))) == 2
+
+
 def test_an_empty_cloud_gets_no_detections_and_is_counted(trained: Path, tmp_path: Path) -> None:
     from pipeline.store import CLOUDS
 
