@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from pipeline.stereo.inference import predict_disparity
+from pipeline.stereo.model import level_stride
 from pipeline.stereo.persist import load_stereo_model
 from pipeline.store import DEPTH_GT, FRAMES, MASKS, StoreReader
 from stages.config import PathsConfig, load_section, read_params
@@ -70,7 +71,7 @@ def main() -> None:
                     errors.setdefault((name, lvl, is_fg), []).append(pred[sel] - d_gt[sel])
     n_levels = len(levels)
     print(f"{args.group}: {len(range(0, len(frames), args.every))} val frames; level strides "
-          f"{[2 ** (6 - model.config.first_level - k) for k in range(n_levels)]}; last row = the output")  # fmt: skip
+          f"{[level_stride(model.config.first_level + k) for k in range(n_levels)]}; last row = the output")  # fmt: skip
     print(f"pixels whose match lies left of the right image: {unmatchable[0] / max(unmatchable[1], 1):.1%}")
     print(f"{'GT band px':>10} {'level':>5} | {'all: n':>8} {'median':>7} {'EPE':>6} | {'fg: n':>8} {'median':>7} {'EPE':>6}")
     for name in dict.fromkeys(k[0] for k in errors):
