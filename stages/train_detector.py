@@ -24,7 +24,15 @@ import torch
 from pipeline.detector.data import AREA_SCOPE, CloudSet, GTDatabase, crop_to_scope
 from pipeline.detector.model import PointRCNN, RCNNPhase, collate, rcnn_loss, rpn_loss, save_detector
 from pipeline.detector.schedule import one_cycle_factory
-from pipeline.train import MetricLogger, TrainSchedule, fit, is_main_process, run_maybe_distributed, seed_everything
+from pipeline.train import (
+    MetricLogger,
+    TrainSchedule,
+    distributed_context,
+    fit,
+    is_main_process,
+    run_maybe_distributed,
+    seed_everything,
+)
 from pipeline.train.data import batches_per_epoch
 from stages.config import (
     DetectorConfig,
@@ -111,29 +119,32 @@ def train(group: str, params: dict[str, Any]) -> None:
     live = Path(paths.logs_dir)
     timings: dict[str, float] = {}
 
-    # phase 1: the RPN
-    s1 = _schedule(prof.rpn, prof, det, seed)
-    t = time.perf_counter()
-    r1 = fit(
-        model.rpn, data, lambda m, b: rpn_loss(m, b, cfg, targets, det.focal_alpha, det.focal_gamma), s1, ckpt / "rpn",
-        logger=MetricLogger(live / f"detector_{group}_rpn") if is_main_process() else None,
-        optimizer_factory=_optimizer(s1, len(data), det), collate_fn=collate, augment=augment, device=prof.device,
-        run_key={**key, "phase": "rpn"}, restart_on_mismatch=True,
-    )  # fmt: skip
-    timings["rpn_s"] = time.perf_counter() - t
-    model.rpn.load_state_dict(r1.model.state_dict())
+    # Both phases in one process group under torchrun: a group destroyed after the RPN and created
+    # again for the RCNN hung now and then (one rank left waiting in init_process_group).
+    with distributed_context(prof.device):
+        # phase 1: the RPN
+        s1 = _schedule(prof.rpn, prof, det, seed)
+        t = time.perf_counter()
+        r1 = fit(
+            model.rpn, data, lambda m, b: rpn_loss(m, b, cfg, targets, det.focal_alpha, det.focal_gamma), s1, ckpt / "rpn",
+            logger=MetricLogger(live / f"detector_{group}_rpn") if is_main_process() else None,
+            optimizer_factory=_optimizer(s1, len(data), det), collate_fn=collate, augment=augment, device=prof.device,
+            run_key={**key, "phase": "rpn"}, restart_on_mismatch=True,
+        )  # fmt: skip
+        timings["rpn_s"] = time.perf_counter() - t
+        model.rpn.load_state_dict(r1.model.state_dict())
 
-    # phase 2: the RCNN on the fixed RPN
-    s2 = _schedule(prof.rcnn, prof, det, seed)
-    phase = RCNNPhase(model.rpn, model.rcnn, proposal_config(det.train_proposals), targets)
-    t = time.perf_counter()
-    r2 = fit(
-        phase, data, rcnn_loss, s2, ckpt / "rcnn",
-        logger=MetricLogger(live / f"detector_{group}_rcnn") if is_main_process() else None,
-        optimizer_factory=_optimizer(s2, len(data), det), collate_fn=collate, augment=augment, device=prof.device,
-        run_key={**key, "phase": "rcnn", "rpn_steps": r1.step}, restart_on_mismatch=True,
-    )  # fmt: skip
-    timings["rcnn_s"] = time.perf_counter() - t
+        # phase 2: the RCNN on the fixed RPN
+        s2 = _schedule(prof.rcnn, prof, det, seed)
+        phase = RCNNPhase(model.rpn, model.rcnn, proposal_config(det.train_proposals), targets)
+        t = time.perf_counter()
+        r2 = fit(
+            phase, data, rcnn_loss, s2, ckpt / "rcnn",
+            logger=MetricLogger(live / f"detector_{group}_rcnn") if is_main_process() else None,
+            optimizer_factory=_optimizer(s2, len(data), det), collate_fn=collate, augment=augment, device=prof.device,
+            run_key={**key, "phase": "rcnn", "rpn_steps": r1.step}, restart_on_mismatch=True,
+        )  # fmt: skip
+        timings["rcnn_s"] = time.perf_counter() - t
     assert isinstance(r2.model, RCNNPhase)
     model.rcnn.load_state_dict(r2.model.rcnn.state_dict())
     if is_main_process():

@@ -188,10 +188,10 @@ def test_training_killed_after_the_rpn_resumes_to_the_same_model(workdir: Path, 
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
-@pytest.mark.slow  # once hung for 600 s under pytest-xdist in CI: kept out of the default suite
 def test_training_under_torchrun_with_two_gloo_processes(trained: Path, tmp_path: Path) -> None:
-    """profile.detector.nproc=2: both phases train under DDP (the RCNN beside a frozen RPN), rank 0
-    writes a model with the single process's step counts, and detect runs on it."""
+    """profile.detector.nproc=2: both phases train under DDP (the RCNN beside a frozen RPN) in one
+    process group, rank 0 writes a model with the single process's step counts, and detect runs on
+    it. (With a group per phase, the second init_process_group left a rank waiting now and then.)"""
     import os
     import subprocess
     import sys
