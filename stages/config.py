@@ -85,6 +85,8 @@ class StereoTrainConfig:
     level_diagnostic_frames: int = 4  # val frames of the per-level EPE diagnostic (0: off)
     levels: int | None = None  # pyramid levels decoded from first_level on (None: down to the finest)
     first_level: int = 0  # coarse pyramid levels not decoded (0: from stride 64, as published; 1: from 32)
+    shared_epochs: int = 0  # of epochs: first trained with one decoder, which then starts both split
+    # decoders (the paper starts both from one pretrained HD3); 0: split from the start
 
 
 @dataclass(frozen=True)

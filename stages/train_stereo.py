@@ -20,6 +20,7 @@ import dataclasses
 import shutil
 import sys
 import time
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -35,9 +36,19 @@ from pipeline.stereo.inference import predict_disparity
 from pipeline.stereo.persist import save_stereo_model
 from pipeline.stereo.training_data import StereoFrameSet, augment_sample
 from pipeline.store import FRAMES, StoreReader
-from pipeline.train import MetricLogger, TrainSchedule, fit, is_main_process, run_maybe_distributed, seed_everything
+from pipeline.train import (
+    MetricLogger,
+    TrainSchedule,
+    distributed_context,
+    fit,
+    is_main_process,
+    run_maybe_distributed,
+    seed_everything,
+)
 from pipeline.train.loop import StepInfo
+from pipeline.train.seeding import derive_seed
 from stages.config import (
+    ParamsError,
     PathsConfig,
     ProfileConfig,
     StereoConfig,
@@ -54,6 +65,7 @@ from stages.config import (
 #: GT on the first ``profile.stereo.val_frames`` val frames, unlike data/metrics/stereo.json (sparse
 #: LiDAR GT on every val frame), hence their own name.
 VAL_PREFIX = "val_dense/"
+STREAM_SPLIT_PHASE = 21  # seed stream of the split phase after shared epochs (its own batch order)
 
 
 def decoded_levels(train: StereoTrainConfig) -> slice:
@@ -133,7 +145,7 @@ class EpochReporter:
     """Training progress: a tqdm bar over steps on a terminal, and one plain line per epoch (step,
     mean train loss, validation EPE, elapsed and estimated remaining time) for logs in any case."""
 
-    def __init__(self, total_steps: int, epochs: int, stream: Any = None) -> None:
+    def __init__(self, total_steps: int, epochs: int, stream: Any = None, label: str = "") -> None:
         self.total_steps, self.epochs = total_steps, epochs
         self.stream = stream if stream is not None else sys.stderr
         self.start = time.perf_counter()
@@ -141,7 +153,9 @@ class EpochReporter:
         self.step = 0
         self.losses: list[float] = []
         tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.bar = tqdm(total=total_steps, desc="train_stereo", unit="step", disable=not tty, file=self.stream)
+        self.label = label
+        self.bar = tqdm(total=total_steps, desc=f"train_stereo {label}".rstrip(), unit="step", disable=not tty,
+                        file=self.stream)  # fmt: skip
 
     def on_step(self, info: StepInfo) -> None:
         if self.first_step is None:
@@ -158,7 +172,7 @@ class EpochReporter:
         left = elapsed / done * (self.total_steps - self.step) if done else float("nan")
         loss = float(np.mean(self.losses)) if self.losses else float("nan")
         self.losses = []
-        line = (f"epoch {epoch + 1}/{self.epochs}  step {self.step}/{self.total_steps}  loss {loss:.4f}  "
+        line = (f"{self.label + ' ' if self.label else ''}epoch {epoch + 1}/{self.epochs}  step {self.step}/{self.total_steps}  loss {loss:.4f}  "
                 f"{VAL_PREFIX}epe {metrics.get('epe', float('nan')):.3f} px  "
                 f"{VAL_PREFIX}epe_fg {metrics.get('epe_fg', float('nan')):.3f} px  "
                 f"elapsed {elapsed:.0f} s  left ~{left:.0f} s")  # fmt: skip
@@ -174,6 +188,25 @@ class EpochReporter:
         self.bar.close()
 
 
+def _schedule(tcfg: StereoTrainConfig, epochs: int, seed: int) -> TrainSchedule:
+    return TrainSchedule(
+        epochs=epochs, batch_size=tcfg.batch_size, lr=tcfg.lr, milestones=tuple(tcfg.milestones),
+        gamma=tcfg.gamma, checkpoint_every=tcfg.checkpoint_every, log_every=tcfg.log_every,
+        num_workers=tcfg.num_workers, seed=seed, grad_clip=tcfg.grad_clip, ema_decay=tcfg.ema_decay,
+        drop_last=True, warmup_steps=tcfg.warmup_steps, lr_schedule=tcfg.lr_schedule,
+    )  # fmt: skip
+
+
+def phase_epochs(config: StereoNetConfig, tcfg: StereoTrainConfig) -> tuple[int, int]:
+    """(shared, split) epochs: a split model trains its first ``shared_epochs`` with one decoder; a
+    single-decoder model trains all ``epochs`` in one phase (it is all shared)."""
+    shared = tcfg.shared_epochs if config.split else 0
+    if not 0 <= shared < tcfg.epochs:
+        raise ParamsError(f"params key 'profile.stereo.shared_epochs' must be in 0..{tcfg.epochs - 1} "
+                          f"(profile.stereo.epochs - 1), got {tcfg.shared_epochs}")  # fmt: skip
+    return shared, tcfg.epochs - shared
+
+
 def train(group: str, params: dict[str, Any]) -> None:
     paths = load_section(params, "paths", PathsConfig)
     profile = load_section(params, "profile", ProfileConfig)
@@ -184,7 +217,9 @@ def train(group: str, params: dict[str, Any]) -> None:
     tcfg = profile.stereo
     seed_everything(seed)
     config = net_config(stereo, tcfg)
-    model = HD3Stereo(config)
+    shared_epochs, split_epochs = phase_epochs(config, tcfg)
+    # with shared epochs, phase 1 trains this single-decoder model and phase 2 the split one from it
+    model = HD3Stereo(replace(config, split=False) if shared_epochs else config)
     if stereo.init_checkpoint:
         load_hd3_checkpoint(model, read_hd3_checkpoint(stereo.init_checkpoint))
     if stereo.sync_split_decoders:
@@ -193,34 +228,53 @@ def train(group: str, params: dict[str, Any]) -> None:
     n_val = len(StereoFrameSet(paths.frames, paths.depth_gt, paths.masks_gt, "val", classes))
     val_set = StereoFrameSet(paths.frames, paths.depth_gt, paths.masks_gt, "val", classes,
                              indices=list(range(min(tcfg.val_frames, n_val))))  # fmt: skip
-    schedule = TrainSchedule(
-        epochs=tcfg.epochs, batch_size=tcfg.batch_size, lr=tcfg.lr, milestones=tuple(tcfg.milestones),
-        gamma=tcfg.gamma, checkpoint_every=tcfg.checkpoint_every, log_every=tcfg.log_every,
-        num_workers=tcfg.num_workers, seed=seed, grad_clip=tcfg.grad_clip, ema_decay=tcfg.ema_decay,
-        drop_last=True, warmup_steps=tcfg.warmup_steps, lr_schedule=tcfg.lr_schedule,
-    )  # fmt: skip
     ckpt_dir = Path(paths.checkpoints_dir) / f"stereo_{group}"
     run_key = {"group": group, "classes": classes, "stereo": dataclasses.asdict(stereo),
                "profile": dataclasses.asdict(tcfg), "far_depth": ev.far_depth,
                "train_frames": StoreReader(paths.frames, FRAMES).split("train").frame_ids}  # fmt: skip
     main = is_main_process()
-    reporter = EpochReporter(tcfg.epochs * (len(train_set) // tcfg.batch_size), tcfg.epochs) if main else None
-    try:
-        result = fit(
-            model, train_set, make_loss(stereo, decoded_levels(tcfg)), schedule, ckpt_dir,
-            logger=MetricLogger(Path(paths.logs_dir) / f"stereo_{group}") if main else None,
-            val_fn=make_validation(val_set, ev.far_depth, tcfg.level_diagnostic_frames,
-                                   reporter.on_epoch if reporter else None, ev.d1_abs_px, ev.d1_rel),
-            augment=partial(augment_sample, crop=(tcfg.crop[0], tcfg.crop[1]), swap_flip=tcfg.swap_flip),
-            device=tcfg.device, run_key=run_key,
-            restart_on_mismatch=True, on_step=reporter.on_step if reporter else None, val_prefix=VAL_PREFIX,
-        )  # fmt: skip
-    finally:
-        if reporter is not None:
-            reporter.close()
+    steps_per_epoch = len(train_set) // tcfg.batch_size
+    loss_fn = make_loss(stereo, decoded_levels(tcfg))
+    log_dir = Path(paths.logs_dir) / f"stereo_{group}"
+
+    def run_phase(net: HD3Stereo, epochs: int, phase: str, phase_seed: int, ckpt: Path, offset: tuple[int, int]
+                  ) -> Any:  # fmt: skip
+        reporter = EpochReporter(epochs * steps_per_epoch, epochs, label=phase) if main else None
+        try:
+            return fit(
+                net, train_set, loss_fn, _schedule(tcfg, epochs, phase_seed), ckpt,
+                logger=MetricLogger(log_dir, step_offset=offset[0], epoch_offset=offset[1]) if main else None,
+                val_fn=make_validation(val_set, ev.far_depth, tcfg.level_diagnostic_frames,
+                                       reporter.on_epoch if reporter else None, ev.d1_abs_px, ev.d1_rel),
+                augment=partial(augment_sample, crop=(tcfg.crop[0], tcfg.crop[1]), swap_flip=tcfg.swap_flip),
+                device=tcfg.device, run_key={**run_key, "phase": phase},
+                restart_on_mismatch=True, on_step=reporter.on_step if reporter else None, val_prefix=VAL_PREFIX,
+            )  # fmt: skip
+        finally:
+            if reporter is not None:
+                reporter.close()
+
+    history: list[dict[str, Any]] = []
+    steps = 0
+    with distributed_context(tcfg.device):  # both phases in one process group under torchrun
+        if shared_epochs:
+            first = run_phase(model, shared_epochs, "shared", seed, ckpt_dir / "shared", (0, 0))
+            model = HD3Stereo(config)
+            model.load_shared_decoder(first.model)  # type: ignore[arg-type]
+            history += [{**h, "phase": "shared"} for h in first.history]
+            steps = first.step
+            result = run_phase(model, split_epochs, "split", derive_seed(seed, STREAM_SPLIT_PHASE), ckpt_dir / "split",
+                               (steps, shared_epochs))  # fmt: skip
+            history += [{**h, "epoch": h["epoch"] + shared_epochs, "step": h["step"] + steps, "phase": "split"}
+                        for h in result.history]  # fmt: skip
+        else:
+            result = run_phase(model, split_epochs, "split" if config.split else "single", seed, ckpt_dir, (0, 0))
+            history += result.history
+        steps += result.step
     if main:
         save_stereo_model(Path(paths.stereo_models) / f"{group}.pt", result.model, config,  # type: ignore[arg-type]
-                          {"group": group, "classes": classes, "steps": result.step, "history": result.history})
+                          {"group": group, "classes": classes, "steps": steps, "shared_epochs": shared_epochs,
+                           "history": history})  # fmt: skip
         shutil.rmtree(ckpt_dir, ignore_errors=True)
 
 

@@ -32,7 +32,7 @@ Shape glossary: B batch, H x W input (multiples of 64), h_l x w_l = (H, W) / 2 *
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import torch
@@ -203,6 +203,24 @@ class HD3Stereo(nn.Module):
         """Copy the foreground decoder chain into the background one (the paper starts both equal)."""
         if len(self.decoders) == 2:
             self.decoders[1].load_state_dict(self.decoders[0].state_dict())
+
+    def load_shared_decoder(self, single: HD3Stereo) -> None:
+        """Start this split model from a single-decoder model of the same structure: every weight is
+        copied, the single decoder chain into both split chains (the paper starts both decoders from
+        one pretrained HD3). Raises ValueError when the structures differ."""
+        if not self.config.split or single.config.split:
+            raise ValueError("load_shared_decoder copies a single-decoder model into a split one")
+        if replace(single.config, split=True) != self.config:
+            raise ValueError(f"structures differ: single {single.config}, split {self.config}")
+        state: dict[str, torch.Tensor] = {}
+        for key, value in single.state_dict().items():
+            if key.startswith("decoders.0."):
+                rest = key.removeprefix("decoders.0.")
+                state[f"decoders.0.{rest}"] = value.clone()
+                state[f"decoders.1.{rest}"] = value.clone()
+            else:
+                state[key] = value.clone()
+        self.load_state_dict(state, strict=True)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor, fg_mask: torch.Tensor | None = None
                 ) -> dict[str, Any]:

@@ -62,10 +62,18 @@ class MetricLogger:
     Construct it with the folder (cheap, touches nothing); ``open`` starts a fresh log (deleting
     earlier metrics in the folder) or, with ``resume_step``, continues one; ``log`` records metrics at
     a global step; ``close`` writes the summary. Metric names use "/" for groups ("train/total").
+
+    ``step_offset`` / ``epoch_offset``: the steps and epochs an earlier training phase logged in the
+    same folder. ``open`` then continues after them (a fresh start truncates to ``step_offset`` rather
+    than deleting the log), and ``log`` adds them to the steps and to an ``epoch`` metric, so two phases
+    make one curve.
     """
 
-    def __init__(self, directory: Path) -> None:
+    def __init__(self, directory: Path, step_offset: int = 0, epoch_offset: int = 0) -> None:
+        if step_offset < 0 or epoch_offset < 0:
+            raise ValueError(f"step_offset and epoch_offset must be >= 0, got {step_offset}, {epoch_offset}")
         self.directory = Path(directory)
+        self.step_offset, self.epoch_offset = int(step_offset), int(epoch_offset)
         self._live: Any = None
 
     @property
@@ -76,16 +84,21 @@ class MetricLogger:
         """Start logging: fresh when ``resume_step`` is None, else continuing after that step."""
         if self._live is not None:
             self.close()
-        if resume_step is not None:
-            truncate_after(self.directory, resume_step)
-        self._live = _file_only_live(self.directory, resume=resume_step is not None)
+        after = None if resume_step is None else resume_step + self.step_offset
+        if after is None and self.step_offset:
+            after = self.step_offset  # a later phase starting: keep the earlier phase's rows
+        if after is not None:
+            truncate_after(self.directory, after)
+        self._live = _file_only_live(self.directory, resume=after is not None)
 
     def log(self, step: int, metrics: Mapping[str, float]) -> None:
         """Record ``metrics`` at global ``step`` (one row per metric) and refresh ``metrics.json``."""
         if self._live is None:
             raise RuntimeError(f"MetricLogger({self.directory}) is not open")
-        self._live.step = int(step)
+        self._live.step = int(step) + self.step_offset
         for name, value in metrics.items():
+            if name == "epoch" and self.epoch_offset:
+                value = value + self.epoch_offset
             # ints (epoch numbers) stay ints; dvclive writes NaN/inf as strings
             self._live.log_metric(name, value if isinstance(value, int) else float(value))
         self._live.make_summary()

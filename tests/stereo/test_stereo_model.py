@@ -117,6 +117,32 @@ def test_sync_split_decoders() -> None:
         assert torch.equal(a, b)
 
 
+def test_split_model_from_a_single_one_gives_its_outputs_for_any_mask() -> None:
+    """load_shared_decoder: both split chains get the single decoder (the paper's common start), so the
+    split model computes what the single one does, whatever the mask."""
+    _, single = _split_and_single()
+    _perturb(single, 5)
+    split = HD3Stereo(StereoNetConfig(split=True, **TINY)).eval()
+    split.load_shared_decoder(single)
+    left, right = _images()
+    soft = torch.rand(2, 1, H, W, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():
+        _assert_same_outputs(split(left, right, soft), single(left, right))
+        _assert_same_outputs(split(left, right, _blocky_mask()), single(left, right))
+    with torch.no_grad():  # copies, not shared tensors: training one chain leaves the other alone
+        next(split.decoders[0].parameters()).add_(1.0)
+    assert not torch.equal(next(split.decoders[0].parameters()), next(split.decoders[1].parameters()))
+    assert not torch.equal(next(split.decoders[0].parameters()), next(single.decoders[0].parameters()))
+
+
+def test_split_model_from_a_single_one_needs_the_same_structure() -> None:
+    single = HD3Stereo(StereoNetConfig(split=False, **TINY))
+    with pytest.raises(ValueError, match="structures differ"):
+        HD3Stereo(StereoNetConfig(split=True, **{**TINY, "decoder_channels": 16})).load_shared_decoder(single)
+    with pytest.raises(ValueError, match="single-decoder model into a split one"):
+        HD3Stereo(StereoNetConfig(split=True, **TINY)).load_shared_decoder(HD3Stereo(StereoNetConfig(split=True, **TINY)))
+
+
 @pytest.mark.parametrize("chain", [0, 1])
 def test_all_fg_or_all_bg_mask_equals_that_decoder_alone(chain: int) -> None:
     split, single = _split_and_single()

@@ -134,3 +134,37 @@ def test_train_stage_logs_dense_val_metrics_and_epoch_lines(in_project: Path, ca
     assert "val" not in logged and {"epe", "d1", "epe_fg", "level0_epe"} <= set(logged["val_dense"])
     assert (in_project / "data/models/stereo/car.pt").is_file()
     assert not (in_project / "data/checkpoints/stereo_car").exists()
+
+
+def test_shared_epochs_train_one_decoder_then_both_split_ones(in_project: Path, capsys: pytest.CaptureFixture[str]
+                                                                ) -> None:  # fmt: skip
+    """profile.stereo.shared_epochs=1 of 2: a single-decoder phase, then the split model started from it;
+    one model file with both phases' steps, one continuous log, no checkpoints left."""
+    from pipeline.stereo.persist import load_stereo_model
+    from stages import train_stereo
+
+    params = yaml.safe_load((in_project / "params.yaml").read_text())
+    params["profile"]["stereo"].update(epochs=2, shared_epochs=1)
+    for key in ("stereo_models", "logs_dir", "checkpoints_dir"):
+        params["paths"][key] = str(in_project / "shared" / key)
+    (in_project / "shared.yaml").write_text(yaml.safe_dump(params))
+    train_stereo.main(["--group", "car", "--params", "shared.yaml"])
+    err = capsys.readouterr().err
+    assert "shared epoch 1/1  step 1/1" in err and "split epoch 1/1  step 1/1" in err
+    model, meta = load_stereo_model(in_project / "shared/stereo_models/car.pt")
+    assert model.config.split and len(model.decoders) == 2
+    assert meta["steps"] == 2 and meta["shared_epochs"] == 1
+    assert [(h["phase"], h["epoch"], h["step"]) for h in meta["history"]] == [("shared", 0, 1), ("split", 1, 2)]
+    tsv = in_project / "shared/logs_dir/stereo_car/plots/metrics/train/total.tsv"
+    assert [line.split("\t")[0] for line in tsv.read_text().splitlines()[1:]] == ["1", "2"]
+    assert not (in_project / "shared/checkpoints_dir/stereo_car").exists()
+
+
+def test_shared_epochs_must_leave_a_split_epoch(in_project: Path) -> None:
+    from stages import train_stereo
+    from stages.config import ParamsError
+
+    params = yaml.safe_load((in_project / "params.yaml").read_text())
+    params["profile"]["stereo"].update(epochs=2, shared_epochs=2)
+    with pytest.raises(ParamsError, match=r"profile.stereo.shared_epochs' must be in 0..1"):
+        train_stereo.train("car", params)

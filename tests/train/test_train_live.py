@@ -51,6 +51,33 @@ def test_resume_cuts_rows_after_the_checkpoint_step(tmp_path: Path) -> None:
     assert [float(r["total"]) for r in rows][3:] == [4.0, 50.0, 60.0, 70.0]
 
 
+def test_a_second_phase_continues_the_first_phases_curve(tmp_path: Path) -> None:
+    """step_offset / epoch_offset: phase 2 logs after phase 1's 3 steps and 1 epoch, keeps its rows,
+    and a resumed phase 2 (checkpoint at its own step 1) cuts only phase 2's later rows."""
+    first = MetricLogger(tmp_path)
+    first.open()
+    for step in (1, 2, 3):
+        first.log(step, {"train/total": float(step)})
+    first.log(3, {"epoch": 0})
+    first.close()
+    second = MetricLogger(tmp_path, step_offset=3, epoch_offset=1)
+    second.open()
+    for step in (1, 2):
+        second.log(step, {"train/total": 10.0 * step})
+    second.log(2, {"epoch": 0})
+    second.close()
+    rows = _rows(tmp_path / "plots" / "metrics" / "train" / "total.tsv")
+    assert [(int(r["step"]), float(r["total"])) for r in rows] == [(1, 1.0), (2, 2.0), (3, 3.0), (4, 10.0), (5, 20.0)]
+    assert [(int(r["step"]), int(r["epoch"])) for r in _rows(tmp_path / "plots" / "metrics" / "epoch.tsv")] == [(3, 0), (5, 1)]
+    second.open(resume_step=1)
+    second.log(2, {"train/total": 99.0})
+    second.close()
+    rows = _rows(tmp_path / "plots" / "metrics" / "train" / "total.tsv")
+    assert [(int(r["step"]), float(r["total"])) for r in rows] == [(1, 1.0), (2, 2.0), (3, 3.0), (4, 10.0), (5, 99.0)]
+    with pytest.raises(ValueError, match="step_offset"):
+        MetricLogger(tmp_path, step_offset=-1)
+
+
 def test_fresh_open_clears_earlier_metrics(tmp_path: Path) -> None:
     log = MetricLogger(tmp_path)
     log.open()
