@@ -38,15 +38,15 @@ from pipeline.stereo.training_data import StereoFrameSet, augment_sample
 from pipeline.store import FRAMES, StoreReader
 from pipeline.train import (
     MetricLogger,
+    StepInfo,
     TrainSchedule,
+    derive_seed,
     distributed_context,
     fit,
     is_main_process,
     run_maybe_distributed,
     seed_everything,
 )
-from pipeline.train.loop import StepInfo
-from pipeline.train.seeding import derive_seed
 from stages.config import (
     ParamsError,
     PathsConfig,
