@@ -47,6 +47,7 @@ from pipeline.train import (
     run_maybe_distributed,
     seed_everything,
 )
+from pipeline.train.loop import CHECKPOINT_NAME
 from stages.config import (
     ParamsError,
     PathsConfig,
@@ -237,13 +238,13 @@ def train(group: str, params: dict[str, Any]) -> None:
     loss_fn = make_loss(stereo, decoded_levels(tcfg))
     log_dir = Path(paths.logs_dir) / f"stereo_{group}"
 
-    def run_phase(net: HD3Stereo, epochs: int, phase: str, phase_seed: int, ckpt: Path, offset: tuple[int, int]
-                  ) -> Any:  # fmt: skip
+    def run_phase(net: HD3Stereo, epochs: int, phase: str, phase_seed: int, ckpt: Path, offset: tuple[int, int],
+                  log: bool = True) -> Any:  # fmt: skip
         reporter = EpochReporter(epochs * steps_per_epoch, epochs, label=phase) if main else None
         try:
             return fit(
                 net, train_set, loss_fn, _schedule(tcfg, epochs, phase_seed), ckpt,
-                logger=MetricLogger(log_dir, step_offset=offset[0], epoch_offset=offset[1]) if main else None,
+                logger=MetricLogger(log_dir, step_offset=offset[0], epoch_offset=offset[1]) if main and log else None,
                 val_fn=make_validation(val_set, ev.far_depth, tcfg.level_diagnostic_frames,
                                        reporter.on_epoch if reporter else None, ev.d1_abs_px, ev.d1_rel),
                 augment=partial(augment_sample, crop=(tcfg.crop[0], tcfg.crop[1]), swap_flip=tcfg.swap_flip),
@@ -258,7 +259,10 @@ def train(group: str, params: dict[str, Any]) -> None:
     steps = 0
     with distributed_context(tcfg.device):  # both phases in one process group under torchrun
         if shared_epochs:
-            first = run_phase(model, shared_epochs, "shared", seed, ckpt_dir / "shared", (0, 0))
+            # once the split phase has a checkpoint the shared one is complete: restoring it must not cut
+            # the split phase's rows from the log
+            split_started = (ckpt_dir / "split" / CHECKPOINT_NAME).exists()
+            first = run_phase(model, shared_epochs, "shared", seed, ckpt_dir / "shared", (0, 0), log=not split_started)
             model = HD3Stereo(config)
             model.load_shared_decoder(first.model)  # type: ignore[arg-type]
             history += [{**h, "phase": "shared"} for h in first.history]

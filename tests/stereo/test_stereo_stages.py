@@ -168,3 +168,53 @@ def test_shared_epochs_must_leave_a_split_epoch(in_project: Path) -> None:
     params["profile"]["stereo"].update(epochs=2, shared_epochs=2)
     with pytest.raises(ParamsError, match=r"profile.stereo.shared_epochs' must be in 0..1"):
         train_stereo.train("car", params)
+
+
+def test_shared_epochs_run_killed_in_the_split_phase_resumes_to_the_same_model(
+    in_project: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A run that dies in its split phase (after the shared phase and one split epoch) and is started
+    again ends with the weights of an uninterrupted run: the shared phase comes back from its final
+    checkpoint, the split phase from its last one."""
+    import torch
+
+    from stages import train_stereo
+
+    def params_for(name: str) -> dict:
+        params = yaml.safe_load((in_project / "params.yaml").read_text())
+        params["profile"]["stereo"].update(epochs=3, shared_epochs=1)
+        params["paths"]["stereo_models"] = str(in_project / name / "models")
+        params["paths"]["logs_dir"] = str(in_project / name / "logs")
+        params["paths"]["checkpoints_dir"] = str(in_project / "resume_ckpt")
+        return params
+
+    train_stereo.train("car", params_for("clean"))
+    real_fit, calls = train_stereo.fit, []
+
+    def dying_fit(*args: object, **kwargs: object) -> object:
+        calls.append(1)
+        if len(calls) == 2:  # the split phase: die after its first epoch's checkpoint
+            inner = kwargs["on_step"]
+
+            def on_step(info: train_stereo.StepInfo) -> None:
+                inner(info)  # type: ignore[operator]
+                if info.step == 2:
+                    raise RuntimeError("killed")
+
+            kwargs["on_step"] = on_step
+        return real_fit(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(train_stereo, "fit", dying_fit)
+    with pytest.raises(RuntimeError, match="killed"):
+        train_stereo.train("car", params_for("resumed"))
+    assert (in_project / "resume_ckpt/stereo_car/shared/last.pt").is_file()
+    assert (in_project / "resume_ckpt/stereo_car/split/last.pt").is_file()
+    monkeypatch.setattr(train_stereo, "fit", real_fit)
+    train_stereo.train("car", params_for("resumed"))
+    a = torch.load(in_project / "clean/models/car.pt", weights_only=False)
+    b = torch.load(in_project / "resumed/models/car.pt", weights_only=False)
+    sa, sb = a["state_dict"], b["state_dict"]
+    assert sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+    steps = [line.split("\t")[0] for line in (in_project / "resumed/logs/stereo_car/plots/metrics/train/total.tsv")
+             .read_text().splitlines()[1:]]  # fmt: skip
+    assert steps == ["1", "2", "3"]
