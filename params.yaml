@@ -71,7 +71,7 @@ profile:
     level_diagnostic_frames: 4
     first_level: 1
     levels: 4
-    shared_epochs: 0
+    shared_epochs: 15
     ema_decay: 0.99
     checkpoint_every: 50
     log_every: 5

@@ -24,7 +24,8 @@ stereo:
   level_diagnostic_frames: 4  # val frames of the per-level EPE diagnostic in the training log
   first_level: 1            # coarse pyramid levels not decoded (0: from stride 64 as published; 1: from 32)
   levels: 4                 # pyramid levels decoded from first_level on (null: down to the finest)
-  shared_epochs: 0          # of epochs, first with one decoder that then starts both split ones
+  shared_epochs: 15         # of epochs: the first 15 train one decoder, which then starts both split decoders
+                            # (the paper starts both from one pretrained HD3); measured: README, "Stereo"
   ema_decay: 0.99           # validate and keep a moving average of the weights
   checkpoint_every: 50      # steps
   log_every: 5

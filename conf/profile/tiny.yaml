@@ -13,6 +13,7 @@ stereo:
   checkpoint_every: 2
   log_every: 1
   val_frames: 2
+  shared_epochs: 0          # one epoch: split from the start
 seg:
   width: 0.125
   levels: 3
