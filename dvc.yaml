@@ -193,14 +193,76 @@ stages:
             persist: true
             x: step
 
+  infer_stereo_shard:
+    foreach: ${fanout.shards}
+    do:
+      cmd: python -m stages.infer_stereo --shard ${item}
+      deps:
+        - ${paths.frames}
+        - ${masks.store}
+        - ${paths.stereo_models}
+        - pipeline/__init__.py
+        - pipeline/eval/__init__.py
+        - pipeline/eval/depth.py
+        - pipeline/eval/stereo.py
+        - pipeline/eval/stereo_baselines.py
+        - pipeline/framewise.py
+        - pipeline/geometry/__init__.py
+        - pipeline/geometry/boxes.py
+        - pipeline/geometry/calibration.py
+        - pipeline/geometry/frames.py
+        - pipeline/jsonio.py
+        - pipeline/kitti/__init__.py
+        - pipeline/kitti/errors.py
+        - pipeline/kitti/labels.py
+        - pipeline/masks/__init__.py
+        - pipeline/masks/gt.py
+        - pipeline/parallel.py
+        - pipeline/shards.py
+        - pipeline/stereo/__init__.py
+        - pipeline/stereo/backbone.py
+        - pipeline/stereo/checkpoint.py
+        - pipeline/stereo/correlation.py
+        - pipeline/stereo/decoder.py
+        - pipeline/stereo/density.py
+        - pipeline/stereo/images.py
+        - pipeline/stereo/inference.py
+        - pipeline/stereo/losses.py
+        - pipeline/stereo/model.py
+        - pipeline/stereo/persist.py
+        - pipeline/stereo/run.py
+        - pipeline/store.py
+        - pipeline/synth/__init__.py
+        - pipeline/synth/config.py
+        - pipeline/train/__init__.py
+        - pipeline/train/checkpoint.py
+        - pipeline/train/data.py
+        - pipeline/train/distributed.py
+        - pipeline/train/errors.py
+        - pipeline/train/live.py
+        - pipeline/train/loop.py
+        - pipeline/train/seeding.py
+        - stages/__init__.py
+        - stages/config.py
+        - stages/infer_stereo.py
+      params:
+        - fanout
+        - masks
+        - profile.stereo_groups
+        - profile.shard_mb
+        - profile.stereo.device
+        - class_groups
+      outs:
+        - ${paths.disparity_dir}_shards/${item}
+
   infer_stereo:
-    cmd: python -m stages.infer_stereo
+    cmd: python -m stages.infer_stereo --merge
     deps:
       - ${paths.frames}
       - ${paths.depth_gt}
       - ${paths.masks_gt}
       - ${masks.store}
-      - ${paths.stereo_models}
+      - ${paths.disparity_dir}_shards
       - pipeline/__init__.py
       - pipeline/eval/__init__.py
       - pipeline/eval/depth.py
@@ -218,6 +280,7 @@ stages:
       - pipeline/masks/__init__.py
       - pipeline/masks/gt.py
       - pipeline/parallel.py
+      - pipeline/shards.py
       - pipeline/stereo/__init__.py
       - pipeline/stereo/backbone.py
       - pipeline/stereo/checkpoint.py
@@ -245,6 +308,7 @@ stages:
       - stages/config.py
       - stages/infer_stereo.py
     params:
+      - fanout
       - masks
       - profile.stereo_groups
       - profile.shard_mb
@@ -373,12 +437,62 @@ stages:
       outs:
         - ${masks.store}
 
+  clouds_shard:
+    foreach: ${fanout.shards}
+    do:
+      cmd: python -m stages.clouds --shard ${item}
+      deps:
+        - ${paths.frames}
+        - ${masks.store}
+        - ${paths.disparity_dir}
+        - pipeline/__init__.py
+        - pipeline/clouds/__init__.py
+        - pipeline/clouds/build.py
+        - pipeline/clouds/kernels.py
+        - pipeline/clouds/metrics.py
+        - pipeline/eval/__init__.py
+        - pipeline/eval/kitti.py
+        - pipeline/eval/kitti_match.py
+        - pipeline/framewise.py
+        - pipeline/geometry/__init__.py
+        - pipeline/geometry/boxes.py
+        - pipeline/geometry/calibration.py
+        - pipeline/geometry/frames.py
+        - pipeline/geometry/iou.py
+        - pipeline/geometry/planes.py
+        - pipeline/jsonio.py
+        - pipeline/kitti/__init__.py
+        - pipeline/kitti/calib.py
+        - pipeline/kitti/errors.py
+        - pipeline/kitti/labels.py
+        - pipeline/kitti/layout.py
+        - pipeline/parallel.py
+        - pipeline/shards.py
+        - pipeline/store.py
+        - pipeline/synth/__init__.py
+        - pipeline/synth/config.py
+        - stages/__init__.py
+        - stages/clouds.py
+        - stages/config.py
+      params:
+        - seed
+        - fanout
+        - clouds
+        - masks.name
+        - profile.stereo_groups
+        - profile.workers
+        - profile.shard_mb
+        - class_groups
+      outs:
+        - ${paths.clouds_dir}_shards/${item}
+
   clouds:
-    cmd: python -m stages.clouds
+    cmd: python -m stages.clouds --merge
     deps:
       - ${paths.frames}
       - ${masks.store}
       - ${paths.disparity_dir}
+      - ${paths.clouds_dir}_shards
       - pipeline/__init__.py
       - pipeline/clouds/__init__.py
       - pipeline/clouds/build.py
@@ -401,6 +515,7 @@ stages:
       - pipeline/kitti/labels.py
       - pipeline/kitti/layout.py
       - pipeline/parallel.py
+      - pipeline/shards.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -409,6 +524,7 @@ stages:
       - stages/config.py
     params:
       - seed
+      - fanout
       - clouds
       - masks.name
       - profile.stereo_groups
@@ -514,14 +630,72 @@ stages:
             persist: true
             x: step
 
+  detect_shard:
+    matrix:
+      group: ${profile.stereo_groups}
+      shard: ${fanout.shards}
+    cmd: python -m stages.detect --group ${item.group} --shard ${item.shard}
+    deps:
+      - ${paths.clouds_dir}
+      - ${paths.frames}
+      - ${paths.detector_models}/${item.group}.pt
+      - pipeline/__init__.py
+      - pipeline/detector/__init__.py
+      - pipeline/detector/coder.py
+      - pipeline/detector/config.py
+      - pipeline/detector/data.py
+      - pipeline/detector/diagnostics.py
+      - pipeline/detector/losses.py
+      - pipeline/detector/model.py
+      - pipeline/detector/network.py
+      - pipeline/detector/ops.py
+      - pipeline/detector/proposals.py
+      - pipeline/detector/roi.py
+      - pipeline/detector/targets.py
+      - pipeline/geometry/__init__.py
+      - pipeline/geometry/boxes.py
+      - pipeline/geometry/calibration.py
+      - pipeline/geometry/frames.py
+      - pipeline/geometry/iou.py
+      - pipeline/jsonio.py
+      - pipeline/kitti/__init__.py
+      - pipeline/kitti/errors.py
+      - pipeline/kitti/labels.py
+      - pipeline/shards.py
+      - pipeline/store.py
+      - pipeline/synth/__init__.py
+      - pipeline/synth/config.py
+      - pipeline/train/__init__.py
+      - pipeline/train/checkpoint.py
+      - pipeline/train/data.py
+      - pipeline/train/distributed.py
+      - pipeline/train/errors.py
+      - pipeline/train/live.py
+      - pipeline/train/loop.py
+      - pipeline/train/seeding.py
+      - stages/__init__.py
+      - stages/config.py
+      - stages/detect.py
+      - stages/detector_common.py
+    params:
+      - seed
+      - fanout
+      - detector.far_depth
+      - detector.test_proposals
+      - detector.score_threshold
+      - detector.final_nms
+      - profile.detector.threads
+      - class_groups.${item.group}
+    outs:
+      - ${paths.detections_dir}_shards/${item.group}/${item.shard}
+
   detect:
     foreach: ${profile.stereo_groups}
     do:
-      cmd: python -m stages.detect --group ${item}
+      cmd: python -m stages.detect --group ${item} --merge
       deps:
         - ${paths.clouds_dir}
-        - ${paths.frames}
-        - ${paths.detector_models}/${item}.pt
+        - ${paths.detections_dir}_shards/${item}
         - pipeline/__init__.py
         - pipeline/detector/__init__.py
         - pipeline/detector/coder.py
@@ -540,9 +714,11 @@ stages:
         - pipeline/geometry/calibration.py
         - pipeline/geometry/frames.py
         - pipeline/geometry/iou.py
+        - pipeline/jsonio.py
         - pipeline/kitti/__init__.py
         - pipeline/kitti/errors.py
         - pipeline/kitti/labels.py
+        - pipeline/shards.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
         - pipeline/synth/config.py
@@ -559,12 +735,8 @@ stages:
         - stages/detect.py
         - stages/detector_common.py
       params:
-        - seed
-        - detector.far_depth
+        - fanout
         - detector.test_proposals
-        - detector.score_threshold
-        - detector.final_nms
-        - profile.detector.threads
         - class_groups.${item}
       outs:
         - ${paths.detections_dir}/${item}.zarr

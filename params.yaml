@@ -263,6 +263,9 @@ detector:
     weight_decay: 0.001
     grad_clip: 1.0
 seed: 0
+fanout:
+  shards:
+  - 0
 paths:
   synthetic_root: data/raw/synthetic
   frames: data/derived/frames.zarr

@@ -1,13 +1,19 @@
 """Stage clouds: the confidence-augmented pseudo-LiDAR cloud of every train and val frame, per class group.
+Fanned out by shard (:mod:`pipeline.shards`, ``fanout.shards``):
 
-    python -m stages.clouds          # reads params.yaml: clouds, masks.name, profile.stereo_groups, class_groups
+    python -m stages.clouds --shard K   # stage clouds_shard@K: shard K's frames -> <paths.clouds_dir>_shards/K
+    python -m stages.clouds --merge     # stage clouds: the shards -> paths.clouds_dir, measured
+    python -m stages.clouds             # both in one process (every shard, then the merge)
+
+Reads params.yaml: fanout, clouds, masks.name, profile.stereo_groups, class_groups, seed.
 
 For each group of ``profile.stereo_groups``: ``paths.disparity_dir``/<group>.zarr (or, with
 ``clouds.source=lidar``, the frames store's LiDAR) and the test-time masks (``masks.store``) ->
 ``paths.clouds_dir``/<group>.zarr: foreground points of the group's classes and ground-plane points
 (pipeline/clouds/build.py), planes, counts. Measurements of the val split go to
 ``paths.metrics_dir``/clouds.json (top level: the first group; every group under ``groups``); a run with
-``masks=labels`` is marked ``"oracle": true`` there.
+``masks=labels`` is marked ``"oracle": true`` there. A shard keeps its per-frame records beside its
+stores (``<group>.records.json``); the merge sums them, so the numbers do not depend on the shards.
 """
 
 from __future__ import annotations
@@ -17,9 +23,10 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from pipeline.clouds.build import CloudParams, build_clouds
+from pipeline.clouds.build import CloudParams, build_cloud_records, merge_records, summarize_records
 from pipeline.jsonio import to_jsonable, write_json
-from pipeline.store import DISPARITY, FRAMES, MASKS, StoreReader, replace_dir
+from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames
+from pipeline.store import CLOUDS, DISPARITY, FRAMES, MASKS, StoreReader, replace_dir
 from stages.config import (
     CloudsConfig,
     MasksConfig,
@@ -45,40 +52,83 @@ def cloud_params(cfg: CloudsConfig) -> CloudParams:
     )  # fmt: skip
 
 
-def main(argv: list[str] | None = None) -> None:
-    args = stage_parser(__doc__ or "").parse_args(argv)
-    params = read_params(args.params)
+def _setup(params: dict[str, Any]) -> tuple[PathsConfig, ProfileConfig, MasksConfig, CloudsConfig, FanoutConfig,
+                                           dict[str, list[str]]]:  # fmt: skip
     paths = load_section(params, "paths", PathsConfig)
     profile = load_section(params, "profile", ProfileConfig)
     masks = load_section(params, "masks", MasksConfig)
     cfg = load_section(params, "clouds", CloudsConfig)
+    fanout = load_section(params, "fanout", FanoutConfig)
     if cfg.source not in ("stereo", "lidar"):
         raise ParamsError(f"params key 'clouds.source' must be stereo or lidar, got {cfg.source!r}")
     if not Path(masks.store).exists():
         raise FileNotFoundError(f"masks={masks.name}: test-time mask store {masks.store} does not exist")
-    cp = cloud_params(cfg)
-    frames = StoreReader(paths.frames, FRAMES)
-    splits = [s for s in ("train", "val", "test") if s in frames.splits]
-    width = frames.split(splits[0]).map_shape[1]
-    out_dir = Path(paths.clouds_dir)
-    staging = out_dir.with_name(f".{out_dir.name}.tmp")  # every group's store, swapped in whole at the end
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    results: dict[str, Any] = {}
+    groups = {}
     for group in profile.stereo_groups:
         if group not in params["class_groups"]:
             raise ParamsError(f"class group {group!r} is not in params class_groups {sorted(params['class_groups'])}")
-        classes = list(params["class_groups"][group])
+        groups[group] = list(params["class_groups"][group])
+    return paths, profile, masks, cfg, fanout, groups
+
+
+def group_splits(paths: PathsConfig, masks: MasksConfig, cfg: CloudsConfig, group: str) -> list[str]:
+    """The splits of group ``group``'s clouds: those of the frames store that every input store holds."""
+    frames = StoreReader(paths.frames, FRAMES)
+    have = set(StoreReader(masks.store, MASKS).splits)
+    if cfg.source == "stereo":
+        have &= set(StoreReader(Path(paths.disparity_dir) / f"{group}.zarr", DISPARITY).splits)
+    return [s for s in ("train", "val", "test") if s in frames.splits and s in have]
+
+
+def run_shard(params: dict[str, Any], shard: int) -> None:
+    """Stage clouds_shard@``shard``: every group's clouds of the shard's frames, with their records."""
+    paths, profile, masks, cfg, fanout, groups = _setup(params)
+    fanout.check(shard)
+    cp = cloud_params(cfg)
+    frames = StoreReader(paths.frames, FRAMES)
+    width = frames.split([s for s in ("train", "val", "test") if s in frames.splits][0]).map_shape[1]
+    out_dir = shard_dir(paths.clouds_dir, shard)
+    staging = out_dir.with_name(f".{out_dir.name}.tmp")  # every group's store, swapped in whole at the end
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    for group, classes in groups.items():
+        splits = group_splits(paths, masks, cfg, group)
         disparity = Path(paths.disparity_dir) / f"{group}.zarr"
-        have = set(StoreReader(masks.store, MASKS).splits)
-        if cfg.source == "stereo":
-            have &= set(StoreReader(disparity, DISPARITY).splits)
-        summary = build_clouds(paths.frames, masks.store, staging / f"{group}.zarr", classes, cp, source=cfg.source,
-                               disparity=disparity if cfg.source == "stereo" else None,
-                               lidar_channel=cfg.lidar_channel, splits=[s for s in splits if s in have],
-                               seed=int(params["seed"]), height_scale=width / KITTI_IMAGE_WIDTH,
-                               workers=profile.workers, shard_bytes=profile.shard_mb * 2**20,
-                               attrs={"group": group, "masks_name": masks.name, "oracle": masks.oracle})  # fmt: skip
+        records = build_cloud_records(paths.frames, masks.store, staging / f"{group}.zarr", classes, cp,
+                                      source=cfg.source, disparity=disparity if cfg.source == "stereo" else None,
+                                      lidar_channel=cfg.lidar_channel, splits=splits, seed=int(params["seed"]),
+                                      height_scale=width / KITTI_IMAGE_WIDTH, workers=profile.workers,
+                                      shard_bytes=profile.shard_mb * 2**20,
+                                      attrs={"group": group, "masks_name": masks.name, "oracle": masks.oracle},
+                                      frame_ranges=shard_frames({s: frames.split_ids[s] for s in splits}, shard,
+                                                                fanout.count))  # fmt: skip
+        write_json(staging / f"{group}.records.json", {"shard": shard, "of": fanout.count, "splits": records})
+    replace_dir(staging, out_dir)  # a failed or killed run leaves the previous shard (or none)
+
+
+def merge(params: dict[str, Any]) -> None:
+    """Stage clouds: merge the shards into ``paths.clouds_dir``; the val measurements -> clouds.json."""
+    paths, profile, masks, cfg, fanout, groups = _setup(params)
+    frames = StoreReader(paths.frames, FRAMES)
+    out_dir = Path(paths.clouds_dir)
+    staging = out_dir.with_name(f".{out_dir.name}.tmp")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    results: dict[str, Any] = {}
+    for group, classes in groups.items():
+        splits = group_splits(paths, masks, cfg, group)
+        parts = [shard_dir(paths.clouds_dir, k) for k in fanout.shards]
+        merge_stores([p / f"{group}.zarr" for p in parts], staging / f"{group}.zarr", CLOUDS, producer="clouds",
+                     expected={s: frames.split_ids[s] for s in splits},
+                     shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
+        records = []
+        for p in parts:
+            rec = json.loads((p / f"{group}.records.json").read_text())
+            if rec.get("of") != fanout.count:
+                raise ValueError(f"{p / (group + '.records.json')}: written for {rec.get('of')} shards, fanout.shards "
+                                 f"has {fanout.count}; re-run the clouds_shard stages")  # fmt: skip
+            records.append(rec["splits"])
+        summary = summarize_records(merge_records(records))
         val = summary.get("val", {})
         results[group] = {"classes": classes, **val.get("measurements", {}),
                           "val": {k: v for k, v in val.items() if k != "measurements"},
@@ -92,6 +142,22 @@ def main(argv: list[str] | None = None) -> None:
     keys = ("fg_in_box_fraction", "moderate_boxes_with_10_points", "plane_angle_error_deg", "plane_height_error_m",
             "plane_fallback_frames")  # fmt: skip
     print(json.dumps(to_jsonable({g: {k: r.get(k) for k in keys} for g, r in results.items()}), indent=2))
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = stage_parser(__doc__ or "")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--shard", type=int, default=None, help="build the clouds of this shard's frames only")
+    mode.add_argument("--merge", action="store_true", help="merge the shards, measure val")
+    args = parser.parse_args(argv)
+    params = read_params(args.params)
+    if args.shard is not None:
+        run_shard(params, args.shard)
+        return
+    if not args.merge:
+        for k in load_section(params, "fanout", FanoutConfig).shards:
+            run_shard(params, k)
+    merge(params)
 
 
 if __name__ == "__main__":

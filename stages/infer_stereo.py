@@ -1,19 +1,24 @@
 """Stage infer_stereo: disparity and confidence for every train, val and test frame (of the splits the
 test-time masks store has: masks=labels has none for unlabelled test frames), per class group, and the
-stereo measurements on the val split.
+stereo measurements on the val split. Fanned out by shard (:mod:`pipeline.shards`, ``fanout.shards``):
 
-    python -m stages.infer_stereo      # reads params.yaml: profile.stereo_groups/shard_mb/stereo.device,
-                                       # masks, class_groups, stereo_eval
+    python -m stages.infer_stereo --shard K   # stage infer_stereo_shard@K: the network on shard K's frames
+                                              # -> <paths.disparity_dir>_shards/K/<group>.zarr
+    python -m stages.infer_stereo --merge     # stage infer_stereo: the shards -> paths.disparity_dir, scored
+    python -m stages.infer_stereo             # both in one process (every shard, then the merge)
 
-Writes ``paths.disparity_dir``/<group>.zarr, ``paths.metrics_dir``/stereo.json (top level: the first
-group of ``profile.stereo_groups``; every group under ``groups``; the evaluation's settings under
+Reads params.yaml: fanout, profile.stereo_groups/shard_mb/stereo.device, masks, class_groups, stereo_eval.
+
+The merge writes ``paths.disparity_dir``/<group>.zarr, ``paths.metrics_dir``/stereo.json (top level: the
+first group of ``profile.stereo_groups``; every group under ``groups``; the evaluation's settings under
 ``settings``; the baselines under ``baselines``) and the confidence analysis
-``paths.plots_dir``/stereo/confidence_<group>.csv (disparity error per confidence bin).
+``paths.plots_dir``/stereo/confidence_<group>.csv (disparity error per confidence bin). The scores are
+computed from the merged store, so they do not depend on the number of shards.
 
 Wall-clock timings (network and SGBM seconds per frame) go to ``paths.disparity_dir``/timing.json,
 not to stereo.json: they change from run to run, and stereo.json is committed, so a run with nothing
-changed leaves git clean. The output directory is built beside the old one and swapped in at the end,
-so a failed or killed run leaves the previous output intact.
+changed leaves git clean. Every output directory is built beside the old one and swapped in at the
+end, so a failed or killed run leaves the previous output intact.
 """
 
 from __future__ import annotations
@@ -29,9 +34,10 @@ from typing import Any
 from pipeline.eval.stereo import band_names
 from pipeline.eval.stereo_baselines import SgbmSettings
 from pipeline.jsonio import to_jsonable, write_json
+from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames
 from pipeline.stereo.persist import load_stereo_model
-from pipeline.stereo.run import evaluate_baselines, infer_store
-from pipeline.store import FRAMES, MASKS, StoreReader
+from pipeline.stereo.run import evaluate_baselines, evaluate_store, infer_store
+from pipeline.store import DISPARITY, FRAMES, MASKS, StoreReader
 from stages.config import (
     MasksConfig,
     PathsConfig,
@@ -97,13 +103,9 @@ def swap_in(tmp: Path, out: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def main(argv: list[str] | None = None) -> None:
-    args = stage_parser(__doc__ or "").parse_args(argv)
-    params = read_params(args.params)
-    paths = load_section(params, "paths", PathsConfig)
-    profile = load_section(params, "profile", ProfileConfig)
-    masks = load_section(params, "masks", MasksConfig)
-    ev = load_section(params, "stereo_eval", StereoEvalConfig)
+def inference_splits(paths: PathsConfig, masks: MasksConfig) -> list[str]:
+    """The splits to run the network on: every split of the frames store that the test-time masks
+    store holds (a val split is required: the merge scores it)."""
     if not Path(masks.store).exists():
         raise FileNotFoundError(f"masks={masks.name}: test-time mask store {masks.store} does not exist")
     frames = StoreReader(paths.frames, FRAMES)
@@ -114,28 +116,68 @@ def main(argv: list[str] | None = None) -> None:
     if "val" in frames.splits and "val" not in mask_splits:
         raise ValueError(f"masks={masks.name}: the test-time mask store {masks.store} has no val split; "
                          f"infer_stereo scores the stereo networks on val (re-run the stage that writes it)")  # fmt: skip
-    n_val = len(frames.split("val")) if "val" in splits else 0
-    if n_val == 0:
+    if "val" not in splits or len(frames.split("val")) == 0:
         raise ValueError(f"{paths.frames}: the val split is missing or has no frames; infer_stereo scores the "
                          f"stereo networks on val (data.splits must include val with at least one frame)")  # fmt: skip
+    return splits
+
+
+def run_shard(params: dict[str, Any], shard: int) -> None:
+    """Stage infer_stereo_shard@``shard``: every group's network on the shard's frames of every split."""
+    paths = load_section(params, "paths", PathsConfig)
+    profile = load_section(params, "profile", ProfileConfig)
+    masks = load_section(params, "masks", MasksConfig)
+    fanout = load_section(params, "fanout", FanoutConfig)
+    fanout.check(shard)
+    splits = inference_splits(paths, masks)
+    frames = StoreReader(paths.frames, FRAMES)
+    ranges = shard_frames({s: frames.split_ids[s] for s in splits}, shard, fanout.count)
     groups = {g: read_class_group(params, g) for g in profile.stereo_groups}
+    out_dir = shard_dir(paths.disparity_dir, shard)
+    tmp_dir = out_dir.with_name(f".{out_dir.name}.tmp")
+    shutil.rmtree(tmp_dir, ignore_errors=True)
+    tmp_dir.mkdir(parents=True)
+    for group, classes in groups.items():
+        model, _ = load_stereo_model(Path(paths.stereo_models) / f"{group}.pt", profile.stereo.device)
+        infer_store(model, classes, paths.frames, masks.store, tmp_dir / f"{group}.zarr", splits,
+                    producer="infer_stereo", device=profile.stereo.device, shard_bytes=profile.shard_mb * 2**20,
+                    frame_ranges=ranges)  # fmt: skip
+    write_json(tmp_dir / "shard.json", {"shard": shard, "of": fanout.count,
+                                        "frames": {s: [r.start, r.stop] for s, r in ranges.items()}})  # fmt: skip
+    swap_in(tmp_dir, out_dir)
+    print(
+        f"infer_stereo shard {shard} of {fanout.count}: "
+        + ", ".join(f"{s} frames {r.start}..{r.stop - 1}" if len(r) else f"{s} none" for s, r in ranges.items())
+    )
+
+
+def merge(params: dict[str, Any]) -> None:
+    """Stage infer_stereo: merge the shards into ``paths.disparity_dir`` and score the val split."""
+    paths = load_section(params, "paths", PathsConfig)
+    profile = load_section(params, "profile", ProfileConfig)
+    masks = load_section(params, "masks", MasksConfig)
+    ev = load_section(params, "stereo_eval", StereoEvalConfig)
+    fanout = load_section(params, "fanout", FanoutConfig)
+    splits = inference_splits(paths, masks)
+    groups = {g: read_class_group(params, g) for g in profile.stereo_groups}
+    frames = StoreReader(paths.frames, FRAMES)
+    n_val = len(frames.split("val"))
     out_dir = Path(paths.disparity_dir)
     tmp_dir = out_dir.with_name(f".{out_dir.name}.tmp")
     shutil.rmtree(tmp_dir, ignore_errors=True)
     tmp_dir.mkdir(parents=True)
     results: dict[str, Any] = {}
-    timing: dict[str, Any] = {"device": profile.stereo.device, "groups": {}}
+    timing: dict[str, Any] = {"device": profile.stereo.device, "shards": fanout.count, "groups": {}}
     sgbm = SgbmSettings(**dataclasses.asdict(ev.sgbm))
     for group, classes in groups.items():
-        model, _ = load_stereo_model(Path(paths.stereo_models) / f"{group}.pt", profile.stereo.device)
-        evaluator = infer_store(model, classes, paths.frames, masks.store, tmp_dir / f"{group}.zarr", splits,
-                                producer="infer_stereo", eval_split="val", depth_gt=paths.depth_gt,
-                                gt_masks=paths.masks_gt, gt_kind=ev.gt, far_depth=ev.far_depth,
-                                bin_width=ev.confidence_bin, device=profile.stereo.device,
-                                shard_bytes=profile.shard_mb * 2**20, d1_abs_px=ev.d1_abs_px, d1_rel=ev.d1_rel,
-                                bands=ev.distance_bands)  # fmt: skip
-        if evaluator is None:  # cannot happen with val in splits; a clear error rather than a bare assert
-            raise RuntimeError(f"infer_stereo: no evaluation of group {group!r} on val")
+        merged = tmp_dir / f"{group}.zarr"
+        merge_stores([shard_dir(paths.disparity_dir, k) / f"{group}.zarr" for k in fanout.shards], merged, DISPARITY,
+                     producer="infer_stereo", expected={s: frames.split_ids[s] for s in splits},
+                     map_shapes={s: frames.split(s).map_shape for s in splits},
+                     shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
+        evaluator = evaluate_store(merged, paths.frames, paths.depth_gt, paths.masks_gt, classes, split="val",
+                                   gt_kind=ev.gt, far_depth=ev.far_depth, bin_width=ev.confidence_bin,
+                                   d1_abs_px=ev.d1_abs_px, d1_rel=ev.d1_rel, bands=ev.distance_bands)  # fmt: skip
         result = evaluator.result()
         timing["groups"][group] = {"network_seconds_per_frame": result.pop("seconds_per_frame")}
         results[group] = {"classes": classes, **result}
@@ -160,6 +202,22 @@ def main(argv: list[str] | None = None) -> None:
                    **timing["groups"][g]} for g, r in results.items()}  # fmt: skip
     print(f"infer_stereo (val, {ev.gt} GT, masks={masks.name}{' ORACLE' if settings['test_masks']['oracle'] else ''}):")
     print(json.dumps(to_jsonable(rounded(summary, 4)), indent=2))
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = stage_parser(__doc__ or "")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--shard", type=int, default=None, help="run the network on this shard's frames only")
+    mode.add_argument("--merge", action="store_true", help="merge the shards, score val")
+    args = parser.parse_args(argv)
+    params = read_params(args.params)
+    if args.shard is not None:
+        run_shard(params, args.shard)
+        return
+    if not args.merge:
+        for k in load_section(params, "fanout", FanoutConfig).shards:
+            run_shard(params, k)
+    merge(params)
 
 
 if __name__ == "__main__":

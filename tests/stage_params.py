@@ -3,7 +3,8 @@
 ``dvc status`` names a stage when a param it declares (a dotted key or a whole section) has another
 value than the one it last ran with, or when its resolved command, dependency or output paths differ.
 :func:`stages_reached` predicts that set from two compositions of ``conf/`` (no DVC run): it resolves
-``dvc.yaml`` under each (``${...}`` interpolation, ``foreach`` stages expanded to ``name@item``) and
+``dvc.yaml`` under each (``${...}`` interpolation, ``foreach`` stages expanded to ``name@item``, ``matrix``
+stages to ``name@<value>-<value>``) and
 compares each stage's signature. A stage only the second composition has (a ``foreach`` list that grew)
 is reached -- unless ``dvc.lock`` still holds that stage from an earlier run with the same inputs, which
 ``dvc status`` compares against instead (so compare against the composition the lock was written by, as
@@ -31,6 +32,8 @@ def lookup(params: dict[str, Any], key: str, item: Any = None) -> Any:
     """The value at dotted ``key`` of ``params`` (``item``: the foreach item); ``_MISSING`` if absent."""
     if key == "item":
         return item
+    if key.startswith("item.") and isinstance(item, dict):  # a matrix item: ${item.<axis>}
+        return item.get(key[5:], _MISSING)
     node: Any = params
     for part in key.split("."):
         if not isinstance(node, dict) or part not in node:
@@ -69,6 +72,13 @@ def resolve_stages(params: dict[str, Any], dvc_yaml: Path = ROOT / "dvc.yaml") -
             if items is _MISSING or items is None:
                 items = []
             bodies = [(f"{name}@{item}", stage["do"], item) for item in items]
+        elif "matrix" in stage:  # DVC names each combination name@<value>-<value> (axes in their order)
+            axes = {k: interpolate(v, params) if isinstance(v, str) else v for k, v in stage["matrix"].items()}
+            combos: list[dict[str, Any]] = [{}]
+            for axis, values in axes.items():
+                values = [] if values is _MISSING or values is None else values
+                combos = [{**c, axis: v} for c in combos for v in values]
+            bodies = [(f"{name}@{'-'.join(str(v) for v in c.values())}", stage, c) for c in combos]
         else:
             bodies = [(name, stage, None)]
         for full, body, item in bodies:

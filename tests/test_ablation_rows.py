@@ -23,7 +23,8 @@ EXPECTED = {
     "hd3_baseline": {"train_stereo@car", "train_detector@car", "report"},
     "split_depth": {"train_stereo@car", "train_detector@car", "report"},
     "split_depth_pc": {"train_detector@car", "report"},  # the default stereo; only the confidence channel goes
-    "labelled_masks": {"infer_stereo", "clouds", "report"},  # stereo models train on GT masks either way
+    # stereo models train on GT masks either way
+    "labelled_masks": {"infer_stereo_shard@0", "infer_stereo", "clouds_shard@0", "clouds", "report"},
 }
 
 
@@ -87,3 +88,15 @@ def test_stages_reached_on_a_hand_made_graph(tmp_path: Path) -> None:
     assert stages_reached(base, {**base, "groups": ["u", "v"]}, dvc_yaml) == {"b@v"}  # a new foreach item
     assert stages_reached(base, {**base, "groups": []}, dvc_yaml) == set()  # a stage that went away
     assert stages_reached(base, {**base, "paths": {"x": "other"}}, dvc_yaml) == {"a"}  # a dependency's path
+
+
+def test_more_shards_reach_only_the_fanned_out_stages() -> None:
+    """fanout.shards=[0,1]: a shard stage more for inference, clouds and detection, their merges re-run,
+    and no training stage: the merged outputs are those of one shard (tests/pipeline/test_fanout.py)."""
+    two = _params("fanout.shards=[0,1]")
+    assert set(resolve_stages(two)) - set(resolve_stages(_params())) == {
+        "infer_stereo_shard@1", "clouds_shard@1", "detect_shard@car-1"}  # fmt: skip
+    reached = stages_reached(_params(), two)
+    assert reached >= {"infer_stereo_shard@0", "infer_stereo", "clouds_shard@0", "clouds", "detect_shard@car-0",
+                       "detect@car"}  # fmt: skip
+    assert not {s for s in reached if s.startswith(("train_", "synthesize", "ingest", "depth_gt", "mask_gt"))}

@@ -123,7 +123,9 @@ def instance_lookup(types: np.ndarray, store_classes: list[str], classes: list[s
     return np.concatenate([[False], wanted])
 
 
-def fit_ground(values: np.ndarray, cls: np.ndarray, params: CloudParams, seed: int) -> tuple[np.ndarray, bool, int, int]:
+def fit_ground(
+    values: np.ndarray, cls: np.ndarray, params: CloudParams, seed: int
+) -> tuple[np.ndarray, bool, int, int]:
     """RANSAC ground plane from the ``FIT`` points: ``(plane, fallback, candidates, inliers)``."""
     nominal = nominal_plane(params.camera_height)
     cand, n_cand = kernels.gather_fit(values, cls, int(params.max_fit_points))
@@ -183,12 +185,15 @@ def lidar_cloud(lidar: np.ndarray, fg: np.ndarray, region: np.ndarray, P2: np.nd
     values[:, 3] = 1.0 if channel == "one" else pts[idx, 3]
     nominal = nominal_plane(params.camera_height)
     near = (np.abs(values[:, :3].astype(np.float64) @ nominal[:3] + nominal[3]) <= params.prior_band) & (
-        values[:, 2] <= params.fit_max_depth)
+        values[:, 2] <= params.fit_max_depth
+    )
     cls = np.where(fg[vi, ui], kernels.FG, np.where(region[vi, ui] & near, kernels.FIT, kernels.BG)).astype(np.uint8)
     return _finish(values, cls, params, seed)
 
 
-def group_foreground(instance: np.ndarray, types: np.ndarray, store_classes: list[str], classes: list[str]) -> np.ndarray:
+def group_foreground(
+    instance: np.ndarray, types: np.ndarray, store_classes: list[str], classes: list[str]
+) -> np.ndarray:
     """(H, W) bool: pixels of instances whose class (``store_classes[type]``) is one of ``classes``."""
     return instance_lookup(types, store_classes, classes)[instance]
 
@@ -252,6 +257,11 @@ def _frame(job: _Job, split: str, index: int) -> dict[str, Any]:
     return result
 
 
+def _frame_at(job: _Job, offsets: dict[str, int], split: str, index: int) -> dict[str, Any]:
+    """:func:`_frame` of frame ``offsets[split] + index``: the ``index``-th frame of a shard."""
+    return _frame(job, split, offsets[split] + index)
+
+
 def build_clouds(frames: str | Path, masks: str | Path, out: str | Path, classes: list[str], params: CloudParams,
                  source: str = "stereo", disparity: str | Path | None = None, lidar_channel: str = "one",
                  splits: list[str] | None = None, measure_splits: tuple[str, ...] = ("val",), seed: int = 0,
@@ -261,8 +271,27 @@ def build_clouds(frames: str | Path, masks: str | Path, out: str | Path, classes
     masks (and disparity) stores hold) to ``out``; returns per-split statistics and, for
     ``measure_splits``, the measurements of :func:`pipeline.clouds.metrics.summarize`.
     """
-    from pipeline.clouds.metrics import summarize
+    stats = build_cloud_records(frames, masks, out, classes, params, source=source, disparity=disparity,
+                                lidar_channel=lidar_channel, splits=splits, measure_splits=measure_splits, seed=seed,
+                                height_scale=height_scale, workers=workers, shard_bytes=shard_bytes, attrs=attrs,
+                                progress=progress)  # fmt: skip
+    return summarize_records(stats)
 
+
+def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, classes: list[str],
+                        params: CloudParams, source: str = "stereo", disparity: str | Path | None = None,
+                        lidar_channel: str = "one", splits: list[str] | None = None,
+                        measure_splits: tuple[str, ...] = ("val",), seed: int = 0, height_scale: float = 1.0,
+                        workers: int = 1, shard_bytes: int = DEFAULT_SHARD_BYTES, attrs: dict[str, Any] | None = None,
+                        progress: bool = True, frame_ranges: dict[str, range] | None = None
+                        ) -> dict[str, dict[str, Any]]:  # fmt: skip
+    """:func:`build_clouds` without the summary: returns, per split, the per-frame records
+    (JSON-serialisable) that :func:`summarize_records` turns into the statistics, so the records of
+    several shards, concatenated in order, summarise to the numbers of one run over every frame.
+
+    ``frame_ranges``: per split, the frame indices to write (one shard, :mod:`pipeline.shards`);
+    seeds use a frame's index in its split, so a shard's clouds are those of a run over every frame.
+    """
     if source not in ("stereo", "lidar"):
         raise ValueError(f"clouds source must be 'stereo' or 'lidar', got {source!r}")
     if source == "stereo" and disparity is None:
@@ -273,13 +302,16 @@ def build_clouds(frames: str | Path, masks: str | Path, out: str | Path, classes
     have = [s for s in fstore.splits if s in mstore.splits and (dstore is None or s in dstore.splits)]
     chosen = splits or have
     ids = {}
+    offsets = {}
     for s in chosen:
         if s not in have:
             raise StoreError(f"split {s!r} is not in every input store ({frames}, {masks}, {disparity})")
-        ids[s] = fstore.split_ids[s]
-        _check_ids(mstore.split(s), ids[s], "masks")
+        _check_ids(mstore.split(s), fstore.split_ids[s], "masks")
         if dstore is not None:
-            _check_ids(dstore.split(s), ids[s], "disparity")
+            _check_ids(dstore.split(s), fstore.split_ids[s], "disparity")
+        r = frame_ranges[s] if frame_ranges is not None else range(len(fstore.split_ids[s]))
+        ids[s] = fstore.split_ids[s][r.start : r.stop]
+        offsets[s] = r.start
     job = _Job(str(frames), str(masks), str(disparity) if dstore is not None else None, tuple(classes), params,
                source, lidar_channel, seed, tuple(measure_splits), height_scale)  # fmt: skip
     stats: dict[str, dict[str, Any]] = {s: {"frames": len(v), "points": [], "fallback": 0, "empty_frames": 0,
@@ -287,19 +319,40 @@ def build_clouds(frames: str | Path, masks: str | Path, out: str | Path, classes
 
     def on_result(split: str, _i: int, r: dict[str, Any]) -> None:
         st = stats[split]
-        st["points"].append(r["counts"])
+        st["points"].append([int(c) for c in r["counts"]])
         st["fallback"] += int(r["plane_fallback"])
         st["empty_frames"] += int(r["counts"][2] == 0)
         st["no_disparity_frames"] += int(r["_info"]["no_disparity"])
         if "_measure" in r:
-            st["measure"].append(r["_measure"])
+            st["measure"].append({k: v.item() if isinstance(v, np.generic) else v for k, v in r["_measure"].items()})
 
-    map_frames(partial(_frame, job), out, CLOUDS, "clouds", ids, workers=workers, shard_bytes=shard_bytes,
+    map_frames(partial(_frame_at, job, offsets), out, CLOUDS, "clouds", ids, workers=workers, shard_bytes=shard_bytes,
                attrs={"classes": list(classes), "source": source, "masks": str(masks),
                       "lidar_channel": lidar_channel if source == "lidar" else None,
                       "params": {k: list(v) if isinstance(v, tuple) else v for k, v in params.__dict__.items()},
                       **(attrs or {})},
                progress=progress, on_result=on_result)  # fmt: skip
+    return stats
+
+
+def merge_records(parts: list[dict[str, dict[str, Any]]]) -> dict[str, dict[str, Any]]:
+    """The records of several shards (each as :func:`build_cloud_records` returns), concatenated in order."""
+    out: dict[str, dict[str, Any]] = {}
+    for part in parts:
+        for s, st in part.items():
+            acc = out.setdefault(s, {"frames": 0, "points": [], "fallback": 0, "empty_frames": 0,
+                                     "no_disparity_frames": 0, "measure": []})  # fmt: skip
+            for key in ("frames", "fallback", "empty_frames", "no_disparity_frames"):
+                acc[key] += int(st[key])
+            acc["points"].extend(st["points"])
+            acc["measure"].extend(st["measure"])
+    return out
+
+
+def summarize_records(stats: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Per split: frame and point statistics and, where measured, :func:`pipeline.clouds.metrics.summarize`."""
+    from pipeline.clouds.metrics import summarize
+
     summary: dict[str, Any] = {}
     for s, st in stats.items():
         counts = np.array(st["points"], np.int64).reshape(-1, 3)

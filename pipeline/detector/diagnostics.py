@@ -29,6 +29,15 @@ class RecallCounter:
             return
         self.best.append(box3d_overlap(g, c).max(axis=1) if len(c) else np.zeros(len(g)))
 
+    def values(self) -> list[float]:
+        """The best IoU of every GT box added so far, in order (to merge counters of several shards)."""
+        return [float(v) for v in np.concatenate(self.best)] if self.best else []
+
+    def extend(self, values: Sequence[float]) -> None:
+        """Add the best IoUs of another counter (its :meth:`values`), as if its frames were added here."""
+        if len(values):
+            self.best.append(np.asarray(values, np.float64))
+
     def result(self) -> dict[str, float | int | None]:
         """``gt`` (count), ``recall_<t>`` per threshold and ``mean_best_iou`` (None without GT)."""
         best = np.concatenate(self.best) if self.best else np.zeros(0)

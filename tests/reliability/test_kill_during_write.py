@@ -1,12 +1,13 @@
 """SIGKILL a writing stage mid-write: its declared output is absent or the previous complete one, and a
 re-run completes (cleaning the killed writer's temporary). Real stages on a tiny synthetic world: every
-stage that writes a store (ingest, depth_gt, mask_gt, segment, infer_stereo, clouds, detect) and the
-stages that write plain files (export_clouds, evaluate)."""
+stage that writes a store (ingest, depth_gt, mask_gt, segment, the shards and merges of infer_stereo, clouds
+and detect) and the stages that write plain files (export_clouds, evaluate)."""
 
 from __future__ import annotations
 
 import importlib
 import json
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -110,12 +111,23 @@ def _stereo_model(world: Path) -> None:
     save_stereo_model(world / "models" / "car.pt", HD3Stereo(net), net, {})  # untrained: the output's content is moot
 
 
-def test_infer_stereo_killed_mid_write(world: Path) -> None:
-    """infer_stereo assembles every group's store in a staging folder and swaps the folder in whole."""
+def test_infer_stereo_shard_killed_mid_write(world: Path) -> None:
+    """infer_stereo_shard@0 assembles every group's store of its shard in a staging folder and swaps it in whole."""
     _upstream(world, "stages.ingest", "stages.depth_gt", "stages.mask_gt")
     _stereo_model(world)
+    shard = world / "disparity_shards" / "0"
+    check_kill_and_rerun("stages.infer_stereo", world / "params.yaml", shard, DISPARITY, store="car.zarr",
+                         staging=shard.with_name(".0.tmp"), args=("--shard", "0"))  # fmt: skip
+
+
+def test_infer_stereo_merge_killed_mid_write(world: Path) -> None:
+    """infer_stereo (the merge of the shards) builds its folder of group stores in a staging folder too."""
+    _upstream(world, "stages.ingest", "stages.depth_gt", "stages.mask_gt")
+    if not (world / "disparity_shards" / "0").exists():
+        _stereo_model(world)
+        importlib.import_module("stages.infer_stereo").main(["--params", str(world / "params.yaml"), "--shard", "0"])
     check_kill_and_rerun("stages.infer_stereo", world / "params.yaml", world / "disparity", DISPARITY, store="car.zarr",
-                         staging=world / ".disparity.tmp")  # fmt: skip
+                         staging=world / ".disparity.tmp", args=("--merge",))  # fmt: skip
 
 
 def _disparity(world: Path) -> None:
@@ -125,11 +137,21 @@ def _disparity(world: Path) -> None:
         importlib.import_module("stages.infer_stereo").main(["--params", str(world / "params.yaml")])
 
 
-def test_clouds_killed_mid_write(world: Path) -> None:
-    """clouds, like infer_stereo, builds its folder of group stores in a staging folder."""
+def test_clouds_shard_killed_mid_write(world: Path) -> None:
+    """clouds_shard@0, like infer_stereo's shards, builds its folder of group stores in a staging folder."""
     _disparity(world)
+    shard = world / "clouds_shards" / "0"
+    check_kill_and_rerun("stages.clouds", world / "params.yaml", shard, CLOUDS, store="car.zarr",
+                         staging=shard.with_name(".0.tmp"), args=("--shard", "0"))  # fmt: skip
+    assert (shard / "car.records.json").is_file()
+
+
+def test_clouds_merge_killed_mid_write(world: Path) -> None:
+    _disparity(world)
+    if not (world / "clouds_shards" / "0").exists():
+        importlib.import_module("stages.clouds").main(["--params", str(world / "params.yaml"), "--shard", "0"])
     check_kill_and_rerun("stages.clouds", world / "params.yaml", world / "clouds", CLOUDS, store="car.zarr",
-                         staging=world / ".clouds.tmp")  # fmt: skip
+                         staging=world / ".clouds.tmp", args=("--merge",))  # fmt: skip
 
 
 def _seg_params(world: Path) -> Path:
@@ -181,24 +203,42 @@ def _detector_model(world: Path) -> None:
                   {"channel": channel_kind(world / "clouds" / "car.zarr")})  # untrained: the output's content is moot  # fmt: skip
 
 
-def test_detect_killed_mid_write(world: Path) -> None:
-    """detect's store (val only: detect skips train)."""
+def test_detect_shard_killed_mid_write(world: Path) -> None:
+    """detect_shard@car-0: the shard's store, result files and records, staged together (val only)."""
     _clouds(world)
     _detector_model(world)
+    shard = world / "detections_shards" / "car" / "0"
+    check_kill_and_rerun("stages.detect", world / "params.yaml", shard, DETECTIONS, store="detections.zarr",
+                         staging=shard.with_name(".0.tmp"), args=("--group", "car", "--shard", "0"),
+                         splits=("val",))  # fmt: skip
+    assert (shard / "records.json").is_file() and sorted(p.name for p in (shard / "txt").iterdir()) == ["val"]
+
+
+def _detect_shard(world: Path) -> None:
+    _clouds(world)
+    _detector_model(world)
+    if not (world / "detections_shards" / "car" / "0").exists():
+        importlib.import_module("stages.detect").main(["--params", str(world / "params.yaml"), "--group", "car",
+                                                       "--shard", "0"])  # fmt: skip
+
+
+def test_detect_killed_mid_write(world: Path) -> None:
+    """detect@car, the merge: its store (val only: detect skips train)."""
+    _detect_shard(world)
     check_kill_and_rerun("stages.detect", world / "params.yaml", world / "detections" / "car.zarr", DETECTIONS,
-                         args=("--group", "car"), splits=("val",))  # fmt: skip
+                         args=("--group", "car", "--merge"), splits=("val",))  # fmt: skip
     assert sorted(p.name for p in (world / "detections" / "car_txt").iterdir()) == ["val"]
 
 
 def test_detect_result_files_killed_mid_write(world: Path, tmp_path: Path) -> None:
-    """detect's other declared output, ``<group>_txt``: absent after a first run killed mid-write."""
-    _clouds(world)
-    _detector_model(world)
+    """detect's other declared output, ``<group>_txt``: absent after a first merge killed mid-write."""
+    _detect_shard(world)
     params = yaml.safe_load((world / "params.yaml").read_text())
     params["paths"]["detections_dir"] = str(tmp_path / "detections")  # no previous output
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    shutil.copytree(world / "detections_shards", tmp_path / "detections_shards")
     kill_mid_write("stages.detect", tmp_path / "params.yaml", tmp_path / "detections" / "car.zarr",
-                   args=("--group", "car"))  # fmt: skip
+                   args=("--group", "car", "--merge"))  # fmt: skip
     assert not (tmp_path / "detections" / "car.zarr").exists()
     assert not (tmp_path / "detections" / "car_txt").exists(), "a killed first run left a partial car_txt"
 
