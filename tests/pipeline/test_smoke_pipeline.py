@@ -216,3 +216,34 @@ def test_masks_override_reruns_only_the_stages_from_the_masks_on(project: Path) 
         assert (store / "zarr.json").is_file() and json.loads((store / "zarr.json").read_text())["attributes"]["source"] == "external"
     finally:
         params.write_text(original)
+
+
+def test_shard_stages_run_side_by_side_and_merge_to_the_same_outputs(project: Path) -> None:
+    """fanout.shards=[0,1] as the README runs it: the two inference shards as two `dvc repro -s` side by
+    side, then `dvc repro`. The merged metrics equal those of one shard, and no training stage re-runs."""
+    params = project / "params.yaml"
+    original = params.read_text()
+    metrics = ("stereo.json", "clouds.json", "detection.json")
+    try:
+        _run(["dvc", "exp", "run", *[arg for o in TINY for arg in ("-S", o)]], project)  # the one-shard defaults
+        before = {m: json.loads((project / "data/metrics" / m).read_text()) for m in metrics}
+        params.write_text(compose([*TINY, "fanout.shards=[0,1]"], conf_dir=ROOT / "conf"))
+        env = {**os.environ, "DVC_NO_ANALYTICS": "1"}
+        env.pop("NUMBA_CACHE_DIR", None)
+        procs = [subprocess.Popen(["dvc", "repro", "-s", f"infer_stereo_shard@{k}"], cwd=project, env=env,
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for k in (0, 1)]  # fmt: skip
+        for proc in procs:
+            out, _ = proc.communicate(timeout=600)
+            assert proc.returncode == 0, out
+        lock = yaml.safe_load((project / "dvc.lock").read_text())["stages"]
+        assert {"infer_stereo_shard@0", "infer_stereo_shard@1"} <= set(lock)
+        out = _run(["dvc", "repro"], project)
+        ran = set(re.findall(r"Running stage '([^']+)'", out))
+        fanned = {"infer_stereo", "clouds_shard@0", "clouds_shard@1", "clouds", "detect_shard@car-0",
+                  "detect_shard@car-1", "detect@car"}  # fmt: skip
+        assert fanned <= ran <= fanned | {"evaluate", "submission", "report"}, out
+        after = {m: json.loads((project / "data/metrics" / m).read_text()) for m in metrics}
+        assert after == before
+        assert json.loads(_run(["dvc", "status", "--json"], project)) == {}
+    finally:
+        params.write_text(original)
