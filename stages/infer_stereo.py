@@ -169,6 +169,11 @@ def merge(params: dict[str, Any]) -> None:
     results: dict[str, Any] = {}
     timing: dict[str, Any] = {"device": profile.stereo.device, "shards": fanout.count, "groups": {}}
     sgbm = SgbmSettings(**dataclasses.asdict(ev.sgbm))
+    for k in fanout.shards:
+        written = json.loads((shard_dir(paths.disparity_dir, k) / "shard.json").read_text())
+        if written.get("of") != fanout.count:
+            raise ValueError(f"{shard_dir(paths.disparity_dir, k) / 'shard.json'}: written as shard {k} of "
+                             f"{written.get('of')}, fanout.shards has {fanout.count}; re-run infer_stereo_shard")  # fmt: skip
     for group, classes in groups.items():
         merged = tmp_dir / f"{group}.zarr"
         merge_stores([shard_dir(paths.disparity_dir, k) / f"{group}.zarr" for k in fanout.shards], merged, DISPARITY,

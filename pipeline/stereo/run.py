@@ -1,5 +1,6 @@
-"""Stereo inference over stores: disparity + confidence for every frame of some splits, and the
-evaluation of one split against the LiDAR ground truth (:class:`pipeline.eval.stereo.StereoEvaluator`)."""
+"""Stereo inference over stores: disparity + confidence for every frame of some splits (or one shard
+of them), the evaluation of a written store's split against the LiDAR ground truth
+(:class:`pipeline.eval.stereo.StereoEvaluator`), and the baselines scored on the same pixels."""
 
 from __future__ import annotations
 
@@ -23,28 +24,18 @@ from pipeline.store import DEFAULT_SHARD_BYTES, DEPTH_GT, DISPARITY, FRAMES, MAS
 
 
 def infer_store(model: HD3Stereo, classes: list[str], frames: str | Path, masks: str | Path, out: str | Path,
-                splits: list[str], producer: str, eval_split: str | None = None, depth_gt: str | Path | None = None,
-                gt_masks: str | Path | None = None, gt_kind: str = "sparse", far_depth: float = 20.0,
-                bin_width: float = 0.05, device: str | torch.device = "cpu", shard_bytes: int = DEFAULT_SHARD_BYTES,
-                progress: bool = True, d1_abs_px: float = 3.0, d1_rel: float = 0.05,
-                bands: tuple[float, ...] | list[float] = (20.0, 40.0),
-                frame_ranges: dict[str, range] | None = None) -> StereoEvaluator | None:  # fmt: skip
-    """Write the ``disparity`` store ``out`` for ``splits``; evaluate ``eval_split`` when given.
+                splits: list[str], producer: str, device: str | torch.device = "cpu",
+                shard_bytes: int = DEFAULT_SHARD_BYTES, progress: bool = True,
+                frame_ranges: dict[str, range] | None = None) -> None:  # fmt: skip
+    """Write the ``disparity`` store ``out`` (disparity, confidence and forward seconds per frame) for
+    ``splits``; score it with :func:`evaluate_store`.
 
-    Test-time masks (input of split models) come from ``masks``; the evaluation's foreground pixels
-    from ``gt_masks`` (GT masks of ``classes``) and its ground truth from ``depth_gt``: the projected
-    LiDAR depth (``gt_kind="sparse"``) or the completed depth (``"dense"``). ``frame_ranges``: per
-    split, the frame indices to write (one shard, :mod:`pipeline.shards`; default every frame); maps
-    stay padded to the split's size in ``frames``, so shard stores merge into the store of the whole
-    split. A shard is not evaluated (``eval_split`` must then be None; see :func:`evaluate_store`).
+    Test-time masks (input of split models) come from ``masks``. ``frame_ranges``: per split, the frame
+    indices to write (one shard, :mod:`pipeline.shards`; default every frame); maps stay padded to the
+    split's size in ``frames``, so shard stores merge into the store of the whole split.
     """
-    if gt_kind not in ("sparse", "dense"):
-        raise ValueError(f"gt_kind must be 'sparse' or 'dense', got {gt_kind!r}")
-    if frame_ranges is not None and eval_split is not None:
-        raise ValueError("a shard (frame_ranges) is not evaluated: score the merged store with evaluate_store")
     fr_store = StoreReader(frames, FRAMES)
     mk_store = StoreReader(masks, MASKS)
-    evaluator = None
     with StoreWriter(out, DISPARITY, producer=producer, attrs={"classes": classes}, shard_bytes=shard_bytes) as st:
         for split in splits:
             fr, mk = fr_store.split(split), mk_store.split(split)
@@ -52,32 +43,18 @@ def infer_store(model: HD3Stereo, classes: list[str], frames: str | Path, masks:
                 raise ValueError(f"{masks}: split {split!r} frames differ from {frames}")
             indices = frame_ranges[split] if frame_ranges is not None else range(len(fr))
             writer = st.split(split, [fr.frame_ids[i] for i in indices], map_shape=fr.map_shape)
-            scoring = split == eval_split
-            if scoring:
-                evaluator = StereoEvaluator(far_depth=far_depth, bin_width=bin_width, d1_abs_px=d1_abs_px,
-                                            d1_rel=d1_rel, bands=bands)  # fmt: skip
-                gt = StoreReader(depth_gt, DEPTH_GT).split(split) if depth_gt else None
-                gm = StoreReader(gt_masks, MASKS).split(split) if gt_masks else mk
             for j, i in enumerate(tqdm(indices, desc=f"{producer} {split}", disable=not progress)):
                 fg = foreground_mask(mk.map("instance", i), mk.ragged("instances", i, "type"), classes)
                 disp, conf, seconds = predict_disparity(model, fr.map("left", i), fr.map("right", i), fg, device)
                 writer.write(j, disparity=disp, confidence=conf, seconds=np.float64(seconds))
-                if scoring and evaluator is not None and gt is not None:
-                    calib = Calibration.from_array(fr.frame("calib", i))
-                    fg_eval = foreground_mask(gm.map("instance", i), gm.ragged("instances", i, "type"), classes)
-                    gt_depth = gt.map(gt_kind, i)
-                    evaluator.add(disp, conf, gt_depth, fg_eval, focal_length(calib)[0], stereo_baseline(calib),
-                                  seconds)  # fmt: skip
-    return evaluator
 
 
 def evaluate_store(disparity: str | Path, frames: str | Path, depth_gt: str | Path, gt_masks: str | Path,
                    classes: list[str], split: str = "val", gt_kind: str = "sparse", far_depth: float = 20.0,
                    bin_width: float = 0.05, d1_abs_px: float = 3.0, d1_rel: float = 0.05,
                    bands: tuple[float, ...] | list[float] = (20.0, 40.0), progress: bool = True) -> StereoEvaluator:  # fmt: skip
-    """Score the ``disparity`` store's ``split`` against the LiDAR ground truth, as :func:`infer_store`
-    does while it writes (the same pixels and numbers: the store keeps the network's float32 maps and
-    forward seconds). Foreground pixels from ``gt_masks`` (GT masks of ``classes``), ground truth from
+    """Score the ``disparity`` store's ``split`` (written by :func:`infer_store`: the network's float32
+    maps and forward seconds) against the LiDAR ground truth. Foreground pixels from ``gt_masks`` (GT masks of ``classes``), ground truth from
     ``depth_gt`` (``gt_kind``: ``"sparse"`` projected LiDAR or ``"dense"`` completed depth)."""
     if gt_kind not in ("sparse", "dense"):
         raise ValueError(f"gt_kind must be 'sparse' or 'dense', got {gt_kind!r}")

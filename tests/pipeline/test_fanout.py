@@ -233,6 +233,10 @@ def test_merge_refuses_shards_of_another_fanout(runs: dict[int, Path], tmp_path:
     with pytest.raises((StoreError, ValueError), match="shard"):
         _run("stages.clouds", tmp_path / "p.yaml", "--merge")
     assert fingerprint(root / "clouds") == before, "a refused merge changed the previous clouds"
+    before = fingerprint(root / "disparity")
+    with pytest.raises(ValueError, match=r"disparity_shards/0/shard.json: written as shard 0 of 3, fanout.shards has 2"):
+        _run("stages.infer_stereo", tmp_path / "p.yaml", "--merge")
+    assert fingerprint(root / "disparity") == before
 
 
 def test_a_missing_shard_is_an_error_naming_it(runs: dict[int, Path], tmp_path: Path) -> None:
