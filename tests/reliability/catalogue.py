@@ -146,6 +146,16 @@ CATALOGUE: tuple[BadInput, ...] = (
     BadInput("frames store, or test-time masks store, without a val split for the stereo evaluation",
              "ValueError `... val split is missing or has no frames ...` / `masks=M: the test-time mask store S has no val split`",
              ("tests/stereo/test_stereo_stages.py::test_empty_val_split_is_a_clear_error",)),
+    BadInput("shard stores of another fanout (fewer or other shards than `fanout.shards`, or out of order)",
+             "StoreError `.../disparity_shards/K/car.zarr: split 'train' holds frames ... where the shards should "
+             "continue with ...` / `the N shards hold M of the T frames` / ValueError `.../shard.json: written as "
+             "shard K of N, fanout.shards has M`",
+             ("tests/pipeline/test_fanout.py::test_merge_refuses_shards_of_another_fanout",)),
+    BadInput("a shard missing at the merge", "FileNotFoundError naming `<output>_shards/<group>/K/records.json`",
+             ("tests/pipeline/test_fanout.py::test_a_missing_shard_is_an_error_naming_it",)),
+    BadInput("`fanout.shards` not the list [0, 1, ..., n-1]",
+             "ValueError `params key 'fanout.shards' must be the list [0, 1, ..., n-1] with n >= 1, got [...]`",
+             ("tests/pipeline/test_fanout.py::test_fanout_shards_must_be_0_to_n_minus_1",)),
     BadInput("result file with 15 fields (no score)",
              "KittiFormatError `frame F: .../F.txt: line 1 has 15 fields, expected 16`",
              ("tests/eval_kitti/test_kitti_cli.py::test_malformed_files_raise_naming_the_file",
