@@ -9,6 +9,9 @@ shard, so the merged output is the same for any number of shards (tested).
 Shard k of an output directory ``D`` lives in ``D_shards/k`` (``D_shards/<group>/k`` for outputs
 kept per class group), beside ``D`` and never inside it, so a stage that depends on ``D`` does not
 hash the shards, and the merge stage depends on ``D_shards`` as a whole.
+
+(These shards are blocks of frames, one per stage; the shards of ``profile.shard_mb`` are zarr's
+grouping of chunks into files inside one store.)
 """
 
 from __future__ import annotations
