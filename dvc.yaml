@@ -244,6 +244,7 @@ stages:
         - pipeline/train/seeding.py
         - stages/__init__.py
         - stages/config.py
+        - stages/fanout.py
         - stages/infer_stereo.py
       params:
         - fanout
@@ -306,6 +307,7 @@ stages:
       - pipeline/train/seeding.py
       - stages/__init__.py
       - stages/config.py
+      - stages/fanout.py
       - stages/infer_stereo.py
     params:
       - fanout
@@ -474,6 +476,7 @@ stages:
         - stages/__init__.py
         - stages/clouds.py
         - stages/config.py
+        - stages/fanout.py
       params:
         - seed
         - fanout
@@ -522,6 +525,7 @@ stages:
       - stages/__init__.py
       - stages/clouds.py
       - stages/config.py
+      - stages/fanout.py
     params:
       - seed
       - fanout
@@ -677,6 +681,7 @@ stages:
       - stages/config.py
       - stages/detect.py
       - stages/detector_common.py
+      - stages/fanout.py
     params:
       - seed
       - fanout
@@ -734,6 +739,7 @@ stages:
         - stages/config.py
         - stages/detect.py
         - stages/detector_common.py
+        - stages/fanout.py
       params:
         - fanout
         - detector.test_proposals

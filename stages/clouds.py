@@ -37,6 +37,7 @@ from stages.config import (
     read_params,
     stage_parser,
 )
+from stages.fanout import add_fanout_arguments, run_fanout
 
 KITTI_IMAGE_WIDTH = 1242  # px; the moderate-box height rule scales with the image width (0.5 synthetic)
 
@@ -146,18 +147,10 @@ def merge(params: dict[str, Any]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = stage_parser(__doc__ or "")
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--shard", type=int, default=None, help="build the clouds of this shard's frames only")
-    mode.add_argument("--merge", action="store_true", help="merge the shards, measure val")
+    add_fanout_arguments(parser, "build the clouds of this shard's frames only", "merge the shards, measure val")
     args = parser.parse_args(argv)
     params = read_params(args.params)
-    if args.shard is not None:
-        run_shard(params, args.shard)
-        return
-    if not args.merge:
-        for k in load_section(params, "fanout", FanoutConfig).shards:
-            run_shard(params, k)
-    merge(params)
+    run_fanout(args, params, lambda k: run_shard(params, k), lambda: merge(params))
 
 
 if __name__ == "__main__":

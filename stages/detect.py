@@ -46,6 +46,7 @@ from pipeline.store import CLOUDS, DETECTIONS, FRAMES, StoreReader, StoreWriter,
 from pipeline.train.seeding import derive_seed
 from stages.config import DetectorConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 from stages.detector_common import check_channel, clouds_path, detect_config, group_classes, set_threads
+from stages.fanout import add_fanout_arguments, run_fanout
 
 STREAM_DETECT = 11
 
@@ -217,17 +218,10 @@ def detect(group: str, params: dict[str, Any]) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     parser = stage_parser(__doc__ or "")
     parser.add_argument("--group", required=True, help="class group (a key of params class_groups)")
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--shard", type=int, default=None, help="detect on this shard's frames only")
-    mode.add_argument("--merge", action="store_true", help="merge the group's shards")
+    add_fanout_arguments(parser, "detect on this shard's frames only", "merge the group's shards")
     args = parser.parse_args(argv)
     params = read_params(args.params)
-    if args.shard is not None:
-        detect_shard(args.group, params, args.shard)
-    elif args.merge:
-        merge(args.group, params)
-    else:
-        detect(args.group, params)
+    run_fanout(args, params, lambda k: detect_shard(args.group, params, k), lambda: merge(args.group, params))
     return 0
 
 

@@ -48,6 +48,7 @@ from stages.config import (
     read_params,
     stage_parser,
 )
+from stages.fanout import add_fanout_arguments, run_fanout
 
 #: Significant digits of the floats in stereo.json: the last bits of a float sum depend on the thread
 #: count, and a committed metrics file must not change when nothing that matters did.
@@ -211,18 +212,10 @@ def merge(params: dict[str, Any]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = stage_parser(__doc__ or "")
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--shard", type=int, default=None, help="run the network on this shard's frames only")
-    mode.add_argument("--merge", action="store_true", help="merge the shards, score val")
+    add_fanout_arguments(parser, "run the network on this shard's frames only", "merge the shards, score val")
     args = parser.parse_args(argv)
     params = read_params(args.params)
-    if args.shard is not None:
-        run_shard(params, args.shard)
-        return
-    if not args.merge:
-        for k in load_section(params, "fanout", FanoutConfig).shards:
-            run_shard(params, k)
-    merge(params)
+    run_fanout(args, params, lambda k: run_shard(params, k), lambda: merge(params))
 
 
 if __name__ == "__main__":
