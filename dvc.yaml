@@ -527,12 +527,10 @@ stages:
       - stages/config.py
       - stages/fanout.py
     params:
-      - seed
       - fanout
       - clouds
       - masks.name
       - profile.stereo_groups
-      - profile.workers
       - profile.shard_mb
       - class_groups
     outs:
@@ -743,7 +741,6 @@ stages:
       params:
         - fanout
         - detector.test_proposals
-        - class_groups.${item}
       outs:
         - ${paths.detections_dir}/${item}.zarr
         - ${paths.detections_dir}/${item}_txt
