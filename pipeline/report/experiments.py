@@ -2,7 +2,9 @@
 
 They come from ``dvc exp show --json`` (:func:`from_exp_show`: the workspace, every commit shown and its
 experiments) or from a params file and a metrics folder (:func:`from_files`). Runs that differ only in
-``seed`` are the same row of a table, several seeds of it (:func:`row_params`).
+``seed`` are the same row of a table, several seeds of it (:func:`row_params`). The split vs single
+depth comparison (Fig. 1) pairs a run with the experiment of the other decoder kind that differs from it
+least (:func:`comparison_partner`).
 """
 
 from __future__ import annotations
@@ -60,6 +62,30 @@ def flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
 def row_params(exp: Experiment) -> tuple[tuple[str, Any], ...]:
     """The params that identify ``exp``'s row: every param but the seeds, sorted (hashable)."""
     return tuple(sorted((k, v) for k, v in flatten(exp.params).items() if k not in SEED_KEYS))
+
+
+SPLIT_KEY = "stereo.model.split"  # the param that tells split-decoder runs from single-decoder ones
+
+
+def comparison_partner(own: Experiment, candidates: list[Experiment]) -> Experiment | None:
+    """The experiment whose depth completes the split vs single comparison beside ``own``: among the
+    ``candidates`` that are commits (not the workspace) with the other value of ``stereo.model.split``, the
+    same ``data`` params and the same seeds, the one whose params differ from ``own``'s in the fewest keys
+    (the first listed on a tie); None without one."""
+    mine = flatten(own.params)
+    split = bool(mine.get(SPLIT_KEY))
+    best: tuple[int, int, Experiment] | None = None
+    for order, exp in enumerate(candidates):
+        theirs = flatten(exp.params)
+        if exp.rev == "workspace" or SPLIT_KEY not in theirs or bool(theirs[SPLIT_KEY]) == split:
+            continue
+        same = [k for k in set(mine) | set(theirs) if k.startswith("data.") or k in SEED_KEYS]
+        if any(mine.get(k) != theirs.get(k) for k in same):
+            continue
+        differ = sum(mine.get(k) != theirs.get(k) for k in set(mine) | set(theirs))
+        if best is None or (differ, order) < best[:2]:
+            best = (differ, order, exp)
+    return best[2] if best else None
 
 
 def _entry(item: dict[str, Any], name: str | None) -> Experiment | None:

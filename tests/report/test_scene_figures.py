@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import subprocess
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -222,3 +226,87 @@ def test_report_stage_draws_the_bev_views_and_with_a_second_disparity_fig1(store
     args = ["--params", str(tmp_path / "params.yaml"), "--single-disparity", str(stores / "single")]
     assert report_stage.main(args) == 0
     assert "![fig1_depth_car.png](fig1_depth_car.png)" in (tmp_path / "report/report.md").read_text()
+
+
+GIT = ["git", "-c", "user.name=test", "-c", "user.email=test@example.invalid"]
+
+
+def _git_dvc(args: list[str], cwd: Path) -> str:
+    env = {**os.environ, "DVC_NO_ANALYTICS": "1"}
+    proc = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f"{' '.join(args)}: {proc.stdout[-2000:]} {proc.stderr[-2000:]}"
+    return proc.stdout.strip()
+
+
+def _repo_with_disparity(stores: Path, tmp_path: Path) -> tuple[Path, str, str]:
+    """A git + DVC repository whose first commit tracks the "single" disparity folder at disp/ and whose
+    second tracks the "split" one there: returns the repository and the two commits."""
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    _git_dvc(["git", "init", "-q"], repo)
+    _git_dvc(["dvc", "init", "-q"], repo)
+    _git_dvc(["dvc", "config", "core.analytics", "false"], repo)
+    revs = []
+    for name in ("single", "split"):
+        shutil.rmtree(repo / "disp", ignore_errors=True)
+        shutil.copytree(stores / name, repo / "disp")
+        _git_dvc(["dvc", "add", "-q", "disp"], repo)
+        _git_dvc(["git", "add", "-A"], repo)
+        _git_dvc([*GIT, "commit", "-q", "-m", name], repo)
+        revs.append(_git_dvc(["git", "rev-parse", "HEAD"], repo))
+    return repo, revs[0], revs[1]
+
+
+def test_fetch_disparity_reads_an_earlier_commits_store_from_the_dvc_cache(stores: Path, tmp_path: Path) -> None:
+    from pipeline.store import StoreReader
+    from stages.report import fetch_disparity
+
+    repo, single_rev, _ = _repo_with_disparity(stores, tmp_path)
+    got = fetch_disparity(single_rev, "disp", tmp_path / "got", repo=str(repo))
+    want = StoreReader(stores / "single" / "car.zarr", DISPARITY).split("val")
+    have = StoreReader(got / "car.zarr", DISPARITY).split("val")  # the workspace holds "split": not read
+    assert have.frame_ids == want.frame_ids
+    for i in range(len(want.frame_ids)):
+        assert np.array_equal(have.map("disparity", i), want.map("disparity", i))
+    with pytest.raises(FileNotFoundError, match=r"no disparity store nowhere/car.zarr at revision " + single_rev):
+        fetch_disparity(single_rev, "nowhere", tmp_path / "none", repo=str(repo))
+
+
+def test_report_draws_fig1_beside_the_least_different_experiment_of_the_other_kind(
+    stores: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from stages import report as report_stage
+    from tests.report.test_report_tables import _rev, params
+
+    repo, single_rev, split_rev = _repo_with_disparity(stores, tmp_path)
+    p = params("none", 0)  # this run: split decoders, its disparity in the workspace (the "split" store)
+    p["paths"] = {k: str(tmp_path / k) for k in ("synthetic_root", "depth_gt", "models_dir", "logs_dir", "plots_dir",
+                                                 "stereo_models", "checkpoints_dir", "metrics_dir")}  # fmt: skip
+    p["paths"].update(frames=str(stores / "frames.zarr"), clouds_dir=str(stores / "clouds"),
+                      detections_dir=str(stores / "detections"), masks_gt=str(stores / "masks_gt.zarr"),
+                      disparity_dir="disp")  # fmt: skip
+    p["profile"] = {**p.get("profile", {}), "stereo_groups": ["car"]}
+    p["class_groups"] = {"car": ["Car"]}
+    p["report"] = {"dir": str(tmp_path / "report"), "bev_frames": 0}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(p))
+    single = {**params("hd3_baseline", 0), "paths": {"disparity_dir": "disp"}}
+    other_seed = {**params("hd3_baseline", 1), "paths": {"disparity_dir": "disp"}}
+    further = {**params("hd3_baseline", 0, profile="paper"), "paths": {"disparity_dir": "disp"}}
+    shown = [{**_rev("main", p, {}), "rev": split_rev, "experiments": [
+        {"revs": [{**_rev("hd3b-s1", other_seed, {}), "rev": "0" * 40}], "name": "hd3b-s1"},  # another seed
+        {"revs": [{**_rev("hd3b-paper", further, {}), "rev": "1" * 40}], "name": "hd3b-paper"},  # one more param off
+        {"revs": [{**_rev("hd3b-s0", single, {}), "rev": single_rev}], "name": "hd3b-s0"},
+    ]}]  # fmt: skip
+    (tmp_path / "shown.json").write_text(json.dumps(shown))
+    monkeypatch.chdir(repo)
+    assert report_stage.main(["--params", str(tmp_path / "params.yaml"), "--exp-show", str(tmp_path / "shown.json")]) == 0
+    md = (tmp_path / "report/report.md").read_text()
+    assert "![fig1_depth_car.png](fig1_depth_car.png)" in md
+    # naming the experiment of the other seed instead: its commit does not exist, so the figure is skipped
+    assert report_stage.main(["--params", str(tmp_path / "params.yaml"), "--exp-show", str(tmp_path / "shown.json"),
+                              "--compare-with", "hd3b-s1"]) == 0  # fmt: skip
+    md = (tmp_path / "report/report.md").read_text()
+    assert "fig1_depth_car.png)" not in md and "at revision " + "0" * 40 in md
+    with pytest.raises(SystemExit, match="no such experiment"):
+        report_stage.main(["--params", str(tmp_path / "params.yaml"), "--exp-show", str(tmp_path / "shown.json"),
+                           "--compare-with", "nope"])  # fmt: skip
