@@ -98,8 +98,10 @@ def report(rows: np.ndarray) -> str:
         if not m.any():
             continue
         b, a = rows[m, 0], rows[m, 1]
-        lines.append(f"  proposal IoU >= {lo}: {m.sum():4d} RoIs, mean IoU {b.mean():.3f} -> refined {a.mean():.3f}, "
-                     f"improved {(a > b).mean():.2f}, IoU >= 0.7 {(b >= 0.7).mean():.2f} -> {(a >= 0.7).mean():.2f}")
+        lines.append(
+            f"  proposal IoU >= {lo}: {m.sum():4d} RoIs, mean IoU {b.mean():.3f} -> refined {a.mean():.3f}, "
+            f"improved {(a > b).mean():.2f}, IoU >= 0.7 {(b >= 0.7).mean():.2f} -> {(a >= 0.7).mean():.2f}"
+        )
     m = rows[:, 0] >= 0.3
     if m.any():
         err = rows[m, 5:]

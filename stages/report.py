@@ -146,8 +146,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--exp-show", default=None, help="a file holding `dvc exp show --json` output")
     parser.add_argument("--split-disparity", default=None, help="disparity folder of a split-decoder experiment")
     parser.add_argument("--single-disparity", default=None, help="disparity folder of a single-decoder experiment")
-    parser.add_argument("--compare-with", default=None,
-                        help="experiment (name or rev) whose disparity, from the DVC cache, completes Fig. 1")
+    parser.add_argument(
+        "--compare-with",
+        default=None,
+        help="experiment (name or rev) whose disparity, from the DVC cache, completes Fig. 1",
+    )
     args = parser.parse_args(argv)
     params = read_params(args.params)
     paths = load_section(params, "paths", PathsConfig)

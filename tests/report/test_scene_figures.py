@@ -134,7 +134,9 @@ def stores(tmp_path_factory: pytest.TempPathFactory) -> Path:
     with StoreWriter(root / "clouds/car.zarr", CLOUDS, producer="test", attrs={"group": "car"}) as w:
         split = w.split("val", ids)
         for i in range(len(ids)):
-            pts = np.column_stack([rng.uniform(-5, 5, 200), np.ones(200), rng.uniform(5, 30, 200), rng.uniform(0, 1, 200)])
+            pts = np.column_stack(
+                [rng.uniform(-5, 5, 200), np.ones(200), rng.uniform(5, 30, 200), rng.uniform(0, 1, 200)]
+            )
             split.write(i, points={"values": pts.astype(np.float32), "kind": np.zeros(200, np.uint8)},
                         plane=np.array([0.0, -1.0, 0.0, 1.65]), plane_fallback=False, counts=np.array([200, 0, 200]))  # fmt: skip
     (root / "detections").mkdir()
@@ -299,7 +301,9 @@ def test_report_draws_fig1_beside_the_least_different_experiment_of_the_other_ki
     ]}]  # fmt: skip
     (tmp_path / "shown.json").write_text(json.dumps(shown))
     monkeypatch.chdir(repo)
-    assert report_stage.main(["--params", str(tmp_path / "params.yaml"), "--exp-show", str(tmp_path / "shown.json")]) == 0
+    assert (
+        report_stage.main(["--params", str(tmp_path / "params.yaml"), "--exp-show", str(tmp_path / "shown.json")]) == 0
+    )
     md = (tmp_path / "report/report.md").read_text()
     assert "![fig1_depth_car.png](fig1_depth_car.png)" in md
     # naming the experiment of the other seed instead: its commit does not exist, so the figure is skipped
