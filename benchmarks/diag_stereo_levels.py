@@ -3,7 +3,8 @@
     python benchmarks/diag_stereo_levels.py                      # after dvc repro: the car model on val
     python benchmarks/diag_stereo_levels.py --model M.pt --every 5 --bands 0 20 40
 
-Runs the trained stereo model (``paths.stereo_models``/<group>.pt) on every ``--every``-th val frame
+Runs the trained stereo model (``paths.stereo_models``/<group>.pt) on every ``--every``-th frame of
+``--split`` (val; ``--split train`` asks whether the network fits the frames it was trained on)
 with the GT masks, and prints per band of GT disparity (full-resolution px, at the sparse LiDAR pixels
 of ``paths.depth_gt``) and per decoded pyramid level (coarse to fine, then the output): the number of
 pixels, the median signed error (prediction - GT; negative = too far) and the mean absolute error, for
@@ -33,7 +34,8 @@ def main() -> None:
     ap.add_argument("--params", default="params.yaml")
     ap.add_argument("--group", default="car")
     ap.add_argument("--model", help="stereo model file (default: paths.stereo_models/<group>.pt)")
-    ap.add_argument("--every", type=int, default=5, help="use every k-th val frame")
+    ap.add_argument("--every", type=int, default=5, help="use every k-th frame of the split")
+    ap.add_argument("--split", default="val", help="the split whose frames are run (val, train)")
     ap.add_argument("--bands", type=float, nargs="+", default=[0.0, 20.0, 40.0], help="band edges, px")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
@@ -42,11 +44,11 @@ def main() -> None:
     paths = load_section(params, "paths", PathsConfig)
     classes = {str(c) for c in params["class_groups"][args.group]}
     model, _ = load_stereo_model(args.model or Path(paths.stereo_models) / f"{args.group}.pt")
-    frames = StoreReader(paths.frames, FRAMES).split("val")
-    gt = StoreReader(paths.depth_gt, DEPTH_GT).split("val")
+    frames = StoreReader(paths.frames, FRAMES).split(args.split)
+    gt = StoreReader(paths.depth_gt, DEPTH_GT).split(args.split)
     masks_store = StoreReader(paths.masks_gt, MASKS)
     mask_classes = [str(c) for c in masks_store.attrs["classes"]]  # type: ignore[union-attr]
-    masks = masks_store.split("val")
+    masks = masks_store.split(args.split)
     edges = [*args.bands, np.inf]
     errors: dict[tuple[str, int, bool], list[np.ndarray]] = {}
     unmatchable = [0, 0]
@@ -70,7 +72,7 @@ def main() -> None:
                     sel = band & fg if is_fg else band
                     errors.setdefault((name, lvl, is_fg), []).append(pred[sel] - d_gt[sel])
     n_levels = len(levels)
-    print(f"{args.group}: {len(range(0, len(frames), args.every))} val frames; level strides "
+    print(f"{args.group}: {len(range(0, len(frames), args.every))} {args.split} frames; level strides "
           f"{[level_stride(model.config.first_level + k) for k in range(n_levels)]}; last row = the output")  # fmt: skip
     print(f"pixels whose match lies left of the right image: {unmatchable[0] / max(unmatchable[1], 1):.1%}")
     print(f"{'GT band px':>10} {'level':>5} | {'all: n':>8} {'median':>7} {'EPE':>6} | {'fg: n':>8} {'median':>7} {'EPE':>6}")
