@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pipeline.report.experiments import Experiment, comparison_partner, from_exp_show, from_files
+from pipeline.report.experiments import SPLIT_KEY, Experiment, comparison_partner, from_exp_show, from_files
 from pipeline.report.scenes import SceneInputs
 from pipeline.report.write import write_report
 from stages.config import PathsConfig, load_section, params_path, read_params, stage_parser
@@ -109,7 +109,7 @@ def scene_inputs(args: Any, params: dict[str, Any], paths: PathsConfig, cfg: Rep
     else this run's and :func:`other_experiment`'s, fetched into a temporary folder removed on exit."""
     groups = params.get("profile", {}).get("stereo_groups") or []
     class_groups = {g: list(params.get("class_groups", {}).get(g) or []) for g in groups}
-    own_split = bool(params.get("stereo", {}).get("model", {}).get("split"))
+    own_split = bool(own.param(SPLIT_KEY))
     why_not = ("needs the disparity stores of a split and a single-decoder experiment (--split-disparity / "
                "--single-disparity, --compare-with, or --all-experiments with one of the other kind)")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="report-compare-") as tmp:
@@ -121,7 +121,7 @@ def scene_inputs(args: Any, params: dict[str, Any], paths: PathsConfig, cfg: Rep
                     dirs[split] = (LABELS[split], folder)
         else:
             exp = other_experiment(args, own, exps)
-            if exp is not None and bool(exp.param("stereo.model.split")) == own_split:
+            if exp is not None and bool(exp.param(SPLIT_KEY)) == own_split:
                 why_not = f"experiment {exp.name!r} has the same decoder kind as this run ({LABELS[own_split]})"
             elif exp is not None:
                 try:

@@ -292,7 +292,9 @@ def test_report_draws_fig1_beside_the_least_different_experiment_of_the_other_ki
     p["report"] = {"dir": str(tmp_path / "report"), "bev_frames": 0}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(p))
     single = {**params("hd3_baseline", 0), "paths": {"disparity_dir": "disp"}}
-    other_seed = {**params("hd3_baseline", 1), "paths": {"disparity_dir": "disp"}}
+    # another seed, otherwise the closest of all (only the decoder kind differs): the seed rules it out
+    other_seed = {**params("none", 1), "stereo": {"model": {"split": False}, "loss": {"alpha": 0.1}},
+                  "paths": {"disparity_dir": "disp"}}  # fmt: skip
     further = {**params("hd3_baseline", 0, profile="paper"), "paths": {"disparity_dir": "disp"}}
     shown = [{**_rev("main", p, {}), "rev": split_rev, "experiments": [
         {"revs": [{**_rev("hd3b-s1", other_seed, {}), "rev": "0" * 40}], "name": "hd3b-s1"},  # another seed
