@@ -573,7 +573,7 @@ stages:
     do:
       cmd: python -m stages.train_detector --group ${item}
       deps:
-        - ${paths.clouds_dir}
+        - ${paths.clouds_dir}/${item}.zarr
         - ${paths.frames}
         - pipeline/__init__.py
         - pipeline/detector/__init__.py
@@ -638,7 +638,7 @@ stages:
       shard: ${fanout.shards}
     cmd: python -m stages.detect --group ${item.group} --shard ${item.shard}
     deps:
-      - ${paths.clouds_dir}
+      - ${paths.clouds_dir}/${item.group}.zarr
       - ${paths.frames}
       - ${paths.detector_models}/${item.group}.pt
       - pipeline/__init__.py
@@ -697,7 +697,7 @@ stages:
     do:
       cmd: python -m stages.detect --group ${item} --merge
       deps:
-        - ${paths.clouds_dir}
+        - ${paths.clouds_dir}/${item}.zarr
         - ${paths.detections_dir}_shards/${item}
         - pipeline/__init__.py
         - pipeline/detector/__init__.py

@@ -100,3 +100,20 @@ def test_more_shards_reach_only_the_fanned_out_stages() -> None:
     assert reached >= {"infer_stereo_shard@0", "infer_stereo", "clouds_shard@0", "clouds", "detect_shard@car-0",
                        "detect@car"}  # fmt: skip
     assert not {s for s in reached if s.startswith(("train_", "synthesize", "ingest", "depth_gt", "mask_gt"))}
+
+
+def test_a_second_class_group_leaves_the_first_groups_detector_stages_alone() -> None:
+    """profile.stereo_groups=[car,ped_cyc] adds the ped_cyc stages; the car detector's stages read only the
+    car cloud store (``<clouds_dir>/car.zarr``), so the new ped_cyc store in the same folder does not re-run
+    them."""
+    both = _params("profile.stereo_groups=[car,ped_cyc]")
+    stages = resolve_stages(both)
+    clouds_dir = both["paths"]["clouds_dir"]
+    for group in ("car", "ped_cyc"):
+        for name in (f"train_detector@{group}", f"detect_shard@{group}-0", f"detect@{group}"):
+            deps = stages[name]["deps"]
+            assert f"{clouds_dir}/{group}.zarr" in deps, (name, deps)
+            assert clouds_dir not in deps, (name, deps)  # not the whole folder of every group's store
+    reached = stages_reached(_params(), both)
+    assert not reached & {"train_stereo@car", "train_detector@car", "detect_shard@car-0", "detect@car"}
+    assert {"train_stereo@ped_cyc", "train_detector@ped_cyc", "detect@ped_cyc"} <= reached
