@@ -62,8 +62,21 @@ def _table_iii(exp: Experiment) -> dict[str, float | None]:
     return out
 
 
-def _depth_and_car_moderate(exp: Experiment) -> dict[str, float | None]:
+def car_stereo(exp: Experiment) -> Any:
+    """The car group's metrics of the experiment's stereo.json (``groups.car``; a file without ``groups``
+    describes its one ``group``), or None when the run trained no car group: Table IV's depth columns are
+    car depth, never the first group's of a run such as ``profile.stereo_groups=[ped_cyc]``."""
     stereo = exp.metric_file("stereo.json")
+    if not isinstance(stereo, Mapping):
+        return None
+    groups = stereo.get("groups")
+    if isinstance(groups, Mapping):
+        return groups.get("car")
+    return stereo if stereo.get("group", "car") == "car" else None
+
+
+def _depth_and_car_moderate(exp: Experiment) -> dict[str, float | None]:
+    stereo = car_stereo(exp)
     return {"fg absRel": _get(stereo, "absrel", "fg"), "fg SILog": _get(stereo, "silog", "fg"),
             **_car_moderate(exp)}  # fmt: skip
 

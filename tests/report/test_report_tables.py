@@ -38,8 +38,8 @@ def stereo(absrel: float) -> dict[str, Any]:
     bins = [{"confidence_lo": i / 20, "confidence_hi": (i + 1) / 20, "pixels": 10 * i, "error_q1": 1.0,
              "error_median": 2.0 + i / 10, "error_q3": 4.0} for i in range(20)]  # fmt: skip
     bins[0].update(pixels=0, error_q1=None, error_median=None, error_q3=None)
-    return {"absrel": {"fg": absrel}, "silog": {"fg": 2 * absrel}, "group": "car",
-            "groups": {"car": {"confidence": {"bins": bins}}}}  # fmt: skip
+    car = {"absrel": {"fg": absrel}, "silog": {"fg": 2 * absrel}, "group": "car", "confidence": {"bins": bins}}
+    return {**car, "groups": {"car": car}}
 
 
 def params(row: str, seed: int, data: str = "synthetic", profile: str = "cpu_small") -> dict[str, Any]:
@@ -104,6 +104,18 @@ def test_table_ii_reads_strict_for_07_and_loose_for_05_at_r11() -> None:
     assert row["Car GT moderate"] == 150
     iii = build_table(_table("table_iii"), exps).frame.iloc[0]
     assert iii["Cyclist AP3D moderate"] == 40.0 + 2 + 1  # class offset 2, R40 +1
+
+
+def test_table_iv_depth_is_the_car_groups_whatever_the_first_group() -> None:
+    car = stereo(0.05)
+    ped = {"absrel": {"fg": 0.3}, "silog": {"fg": 0.6}, "group": "ped_cyc"}
+    both = {**car, "groups": {"car": car["groups"]["car"], "ped_cyc": ped}}
+    ped_first = {**ped, "groups": {"ped_cyc": ped, "car": car["groups"]["car"]}}
+    only_ped = {**ped, "groups": {"ped_cyc": ped}}
+    spec = _table("table_iv")
+    for metrics, expected in ((both, 0.05), (ped_first, 0.05), (only_ped, None), ({**ped}, None)):
+        exp = Experiment("a", "r", params("none", 0), {"stereo.json": metrics})
+        assert spec.extract(exp)["fg absRel"] == expected
 
 
 def test_paper_rows_only_in_the_papers_setting() -> None:
