@@ -23,6 +23,8 @@ data:
     cyclists_max: 3
     min_distance: 4.0
     max_distance: 75.0
+    train_near_cars: 0
+    near_distance: 8.0
     label_max_distance: 70.0
     min_height_px: 20.0
     min_visible_fraction: 0.1

@@ -3,7 +3,8 @@
 Every knob has a default chosen to give KITTI-like frames; lengths are metres, angles degrees, pixel
 thresholds are pixels *of a scale-1 (KITTI-size) image* and are multiplied by ``scale`` internally,
 so the same physical objects get labels whatever the render resolution (see :mod:`.labels`).
-A frame depends only on ``(seed, index)`` and the scene/render knobs, never on the split sizes.
+A frame depends only on ``(seed, index)`` and the scene/render knobs, never on the split sizes, except
+that ``train_near_cars`` adds cars to the train frames (``index < n_train``) alone.
 """
 
 from __future__ import annotations
@@ -25,6 +26,10 @@ class SynthConfig:
     Objects per frame (uniform integer ranges, inclusive)
       cars_min/max, vans_min/max, trucks_min/max, pedestrians_min/max, cyclists_min/max.
       min_distance / max_distance: range of the forward distance (m) of placed objects.
+      train_near_cars: extra labelled cars tried in every train frame (not val or test), at a forward
+        distance uniform in ``[min_distance, near_distance]`` m: near, large-disparity cars are rare under
+        the uniform distance (about 15 of 800 train cars at >= 40 px disparity at scale 0.5), so the stereo
+        network sees few; val keeps the natural distribution, frame for frame.
 
     Labelling (KITTI conventions, see :mod:`.labels`)
       label_max_distance: objects farther (m, rect-frame z) become DontCare.
@@ -67,6 +72,8 @@ class SynthConfig:
     cyclists_max: int = 3
     min_distance: float = 4.0
     max_distance: float = 75.0
+    train_near_cars: int = 0
+    near_distance: float = 8.0
 
     label_max_distance: float = 70.0
     min_height_px: float = 20.0
@@ -109,6 +116,10 @@ class SynthConfig:
             raise ValueError("SynthConfig needs 0 < visible_partly <= visible_full <= 1")
         if not 0 < self.lidar_azimuth_step_deg <= 1 or not 0 < self.lidar_fov_deg <= 360:
             raise ValueError("SynthConfig lidar_azimuth_step_deg must be in (0, 1] and lidar_fov_deg in (0, 360]")
+        if not self.min_distance < self.near_distance <= self.max_distance:
+            raise ValueError(
+                f"SynthConfig needs min_distance < near_distance <= max_distance, got {self.near_distance}"
+            )
         if self.lidar_dropout >= 1:
             raise ValueError(f"SynthConfig.lidar_dropout must be < 1, got {self.lidar_dropout}")
 

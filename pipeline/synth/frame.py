@@ -61,13 +61,19 @@ def frame_rng(config: SynthConfig, index: int, stream: int) -> np.random.Generat
     return np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(index, stream)))
 
 
-def build_scene(config: SynthConfig, rng: np.random.Generator, half_fov: float) -> Scene:
+def near_cars_of(config: SynthConfig, index: int) -> int:
+    """Extra near cars of frame ``index``: ``config.train_near_cars`` in the train frames, else 0."""
+    return config.train_near_cars if 0 <= index < config.n_train else 0
+
+
+def build_scene(config: SynthConfig, rng: np.random.Generator, half_fov: float, near_cars: int = 0) -> Scene:
     """Street, labelled objects and background clutter, lighting and exposure of one frame; objects are
-    placed around the camera's horizontal half field of view ``half_fov`` (rad)."""
+    placed around the camera's horizontal half field of view ``half_fov`` (rad), ``near_cars`` extra cars
+    near the camera (see :func:`.scene.place_objects`)."""
     street = scene_mod.sample_street(rng, config)
     builder = PrimitiveBuilder()
     scene_mod.add_ground(builder, street)
-    objects, taken = scene_mod.place_objects(rng, config, builder, street, half_fov)
+    objects, taken = scene_mod.place_objects(rng, config, builder, street, half_fov, near_cars)
     background.add_buildings(rng, builder, street)
     background.add_street_furniture(rng, builder, street, taken)
     el, az = np.deg2rad(rng.uniform(15, 65)), rng.uniform(0, 2 * np.pi)
@@ -86,7 +92,7 @@ def render_frame(config: SynthConfig, index: int) -> SynthFrame:
     calib = rig.calib
     left = PinholeCamera.from_projection(calib.P2, rig.width, rig.height)
     right = PinholeCamera.from_projection(calib.P3, rig.width, rig.height)
-    scene = build_scene(config, frame_rng(config, index, 1), rig.half_fov)
+    scene = build_scene(config, frame_rng(config, index, 1), rig.half_fov, near_cars_of(config, index))
     ground = scene.street.layout
     view_2 = render_view(scene.prims, ground, scene.light, left)
     view_3 = render_view(scene.prims, ground, scene.light, right)

@@ -229,13 +229,16 @@ def _lateral_and_heading(rng: np.random.Generator, cls: str, street: Street) -> 
 
 def place_objects(
     rng: np.random.Generator, config: SynthConfig, builder: PrimitiveBuilder, street: Street,
-    half_fov: float,
+    half_fov: float, near_cars: int = 0,
 ) -> tuple[list[SceneObject], list[np.ndarray]]:
     """Sample class counts, then place each object (up to 30 tries) in view, on the ground, free of others.
 
     ``half_fov`` (rad): objects are kept whose bottom centre lies within this azimuth plus 8 degrees, so
     some are truncated by the image border. Parked cars often close up to an earlier parked car (rows of
-    parked cars occlude each other, as in KITTI). Returns the objects and their BEV footprints.
+    parked cars occlude each other, as in KITTI). ``near_cars`` more labelled cars are tried last, at a
+    forward distance uniform in ``[config.min_distance, config.near_distance]`` m; with ``near_cars=0``
+    the random stream, and so the scene, is the same as without them. Returns the objects and their BEV
+    footprints.
     """
     counts = {
         cls: int(rng.integers(getattr(config, f"{name}_min"), getattr(config, f"{name}_max") + 1))
@@ -244,17 +247,21 @@ def place_objects(
     order = [cls for cls in LABEL_CLASSES for _ in range(counts[cls])]
     order += ["Car"] * int(rng.integers(0, 3))  # traffic behind the camera (LiDAR only, unlabelled)
     n_labelled = sum(counts.values())
+    n_behind = len(order) - n_labelled
+    order += ["Car"] * near_cars
     objects: list[SceneObject] = []
     taken: list[np.ndarray] = []
     parked: list[tuple[float, float, float]] = []  # free ends of parked cars: (lateral, forward, direction)
     for n, cls in enumerate(order):
-        behind = n >= n_labelled
+        behind = n_labelled <= n < n_labelled + n_behind
+        near = n >= n_labelled + n_behind
+        far = config.near_distance if near else config.max_distance
         parts, dims = shapes.normalise(_BUILDERS[cls](rng))
         for _ in range(30):
             s, psi, is_parked = _lateral_and_heading(rng, cls, street)
-            f = rng.uniform(-40.0, -6.0) if behind else rng.uniform(config.min_distance, config.max_distance)
+            f = rng.uniform(-40.0, -6.0) if behind else rng.uniform(config.min_distance, far)
             row = [p for p in parked if np.sign(p[0]) == np.sign(s)]
-            if is_parked and row and not behind and rng.random() < 0.7:  # close up to a parked car
+            if is_parked and row and not behind and not near and rng.random() < 0.7:  # close up to a parked car
                 end = row[rng.integers(len(row))]
                 f = end[1] + end[2] * (dims[2] / 2 + rng.uniform(0.5, 2.5))
             base = street.point(s, f)

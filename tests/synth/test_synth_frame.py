@@ -10,7 +10,7 @@ from pipeline.geometry.boxes import alpha_from_ry, corners_3d, points_in_boxes
 from pipeline.geometry.frames import image_to_rect, rect_to_image, stereo_baseline, velo_to_rect
 from pipeline.synth.camera import sample_rig
 from pipeline.synth.config import SynthConfig
-from pipeline.synth.frame import SynthFrame, build_scene, frame_rng, render_frame
+from pipeline.synth.frame import SynthFrame, build_scene, frame_rng, near_cars_of, render_frame
 from pipeline.synth.labels import difficulty
 
 
@@ -217,6 +217,39 @@ def test_scene_does_not_depend_on_the_render_scale() -> None:
     a, b = scenes
     assert np.array_equal(a.prims.centre, b.prims.centre) and np.array_equal(a.prims.mat, b.prims.mat)
     assert [o.box.tolist() for o in a.objects] == [o.box.tolist() for o in b.objects]
+
+
+def test_train_near_cars_add_near_cars_to_train_frames_and_leave_the_others_unchanged() -> None:
+    config = SynthConfig(seed=2, n_train=4, n_val=2, scale=0.5, train_near_cars=2, near_distance=7.0)
+    plain = SynthConfig(seed=2, n_train=4, n_val=2, scale=0.5)
+    assert [near_cars_of(config, i) for i in (0, 3, 4, 5, 6)] == [2, 2, 0, 0, 0]
+    added = 0
+    for index in range(6):
+        half_fov = sample_rig(frame_rng(plain, index, 0), 0.5).half_fov
+        base = build_scene(plain, frame_rng(plain, index, 1), half_fov)
+        more = build_scene(config, frame_rng(config, index, 1), half_fov, near_cars_of(config, index))
+        base_boxes = [o.box.tolist() for o in base.objects]
+        more_boxes = [o.box.tolist() for o in more.objects]
+        if index >= config.n_train:  # val and test: the same scene, object for object and primitive for primitive
+            assert more_boxes == base_boxes and np.array_equal(more.prims.centre, base.prims.centre)
+            continue
+        # Train: the scene's own objects come first, unchanged; the extra ones are labelled cars in front
+        # of the camera at forward distances inside [min_distance, near_distance].
+        assert more_boxes[: len(base_boxes)] == base_boxes
+        extra = more.objects[len(base.objects) :]
+        assert len(extra) <= 2
+        for obj in extra:
+            assert obj.cls == "Car" and obj.labelled
+            assert 1.0 < obj.box[5] < config.near_distance + 1.0  # rect z of the bottom centre (m)
+        added += len(extra)
+    assert added >= 4  # most tries find free space near the camera
+
+
+def test_near_distance_must_lie_inside_the_distance_range() -> None:
+    with pytest.raises(ValueError, match="near_distance"):
+        SynthConfig(near_distance=3.0)
+    with pytest.raises(ValueError, match="near_distance"):
+        SynthConfig(near_distance=80.0)
 
 
 def test_difficulty_levels_have_kitti_like_proportions() -> None:
