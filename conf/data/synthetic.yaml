@@ -22,7 +22,7 @@ synth:
   cyclists_max: 3
   min_distance: 4.0
   max_distance: 75.0
-  train_near_cars: 0  # extra labelled cars per train frame at min_distance..near_distance m (val untouched)
+  train_near_cars: 1  # extra labelled cars per train frame at min_distance..near_distance m (val and test untouched)
   near_distance: 8.0
   label_max_distance: 70.0
   min_height_px: 20.0
