@@ -64,6 +64,7 @@ def experiments(args: Any, params_file: Path, metrics_dir: str) -> list[Experime
     return [from_files(os.environ.get("DVC_EXP_NAME") or "workspace", params_file, metrics_dir)]
 
 
+EXP_SHOW_COPY = "experiments.json"  # with --exp-show: that file, copied into the report folder
 COMPARE_GROUP = "car"  # Fig. 1 shows one car
 COMPARE_SPLIT = "val"
 LABELS = {True: "split decoders", False: "single decoder"}
@@ -155,11 +156,14 @@ def main(argv: list[str] | None = None) -> int:
     params = read_params(args.params)
     paths = load_section(params, "paths", PathsConfig)
     cfg = load_section(params, "report", ReportConfig)
+    shown = Path(args.exp_show).read_text() if args.exp_show else None  # read before the report dir is replaced
     exps = experiments(args, params_path(args.params), paths.metrics_dir)
     workspace = from_files("workspace", params_path(args.params), paths.metrics_dir)
     candidates = exps if (args.all_experiments or args.exp_show or not args.compare_with) else exp_show()
     with scene_inputs(args, params, paths, cfg, workspace, candidates) as scenes:
         summary = write_report(exps, cfg.dir, figures_of=workspace, plots_dir=paths.plots_dir, scenes=scenes)
+    if shown is not None:  # the report's input beside it, so every row can be traced from the folder alone
+        (Path(cfg.dir) / EXP_SHOW_COPY).write_text(shown)
     print(f"report: {len(exps)} experiment(s), tables {', '.join(summary['tables']) or 'none'}, figures "
           f"{', '.join(summary['figures']) or 'none'} -> {cfg.dir}/report.md")  # fmt: skip
     for key, why in summary["skipped"].items():

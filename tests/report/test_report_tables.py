@@ -166,6 +166,11 @@ def test_report_stage_on_this_run_and_on_saved_experiments(tmp_path: Path) -> No
     assert t4.loc["+ confidence (CG-Stereo)", "AP3D@0.7 moderate"] == 30.0
     (tmp_path / "shown.json").write_text(json.dumps(exp_show()))
     report_stage.main(["--params", str(tmp_path / "params.yaml"), "--exp-show", str(tmp_path / "shown.json")])
+    # the input travels with the report, even when it was read from the report folder itself
+    assert json.loads((tmp_path / "report" / "experiments.json").read_text()) == exp_show()
+    (tmp_path / "report" / "experiments.json").rename(tmp_path / "report" / "kept.json")
+    report_stage.main(["--params", str(tmp_path / "params.yaml"), "--exp-show", str(tmp_path / "report" / "kept.json")])
+    assert json.loads((tmp_path / "report" / "experiments.json").read_text()) == exp_show()
     t4 = pd.read_csv(tmp_path / "report" / "table_iv.csv", index_col="row")
     assert len(t4) == 4  # the main commit has the params of none-s0: one more run of that row
     assert t4.loc["+ confidence (CG-Stereo)", "experiments"] == "main none-s0 none-s1"
