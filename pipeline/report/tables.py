@@ -124,8 +124,9 @@ TABLES = (
     TableSpec("table_ii", "Table II: car AP3D / APBEV (R11), val", _cols(_table_ii), _table_ii, paper=paper.TABLE_II,
               note="0.7 IoU = strict, 0.5 IoU = loose (bev, 3d); GT moderate = valid moderate cars evaluated"),
     TableSpec("table_iii", "Table III layout: pedestrian and cyclist AP3D / APBEV (R40, 0.5 IoU), val",
-              _cols(_table_iii), _table_iii, paper=paper.TABLE_III,
-              note="the paper's numbers are KITTI test-server results; ours are on val"),
+              _cols(_table_iii), _table_iii, masks_label, paper.TABLE_III,
+              note="the paper's numbers are KITTI test-server results; ours are on val; rows from params: "
+                   "masks.name"),
     TableSpec("table_iv", "Table IV: ablation, foreground depth and car moderate AP at 0.7 IoU (R11), val",
               _cols(_depth_and_car_moderate), _depth_and_car_moderate, ablation_label, paper.TABLE_IV,
               note="rows from params: stereo.model.split, stereo.loss.alpha > 0 (L_pc), detector.use_confidence; "

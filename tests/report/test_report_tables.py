@@ -102,8 +102,9 @@ def test_table_ii_reads_strict_for_07_and_loose_for_05_at_r11() -> None:
     row = build_table(_table("table_ii"), exps).frame.iloc[0]
     assert row["AP3D@0.7 easy"] == 42.0 and row["AP3D@0.5 easy"] == 62.0 and row["APBEV@0.5 hard"] == 63.0
     assert row["Car GT moderate"] == 150
-    iii = build_table(_table("table_iii"), exps).frame.iloc[0]
-    assert iii["Cyclist AP3D moderate"] == 40.0 + 2 + 1  # class offset 2, R40 +1
+    iii = build_table(_table("table_iii"), exps).frame
+    assert iii.iloc[0]["Cyclist AP3D moderate"] == 40.0 + 2 + 1  # class offset 2, R40 +1
+    assert list(iii.index) == ["estimated masks (learned)"]  # the row says which masks, as Table V's
 
 
 def test_table_iv_depth_is_the_car_groups_whatever_the_first_group() -> None:
