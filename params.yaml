@@ -23,7 +23,7 @@ data:
     cyclists_max: 3
     min_distance: 4.0
     max_distance: 75.0
-    train_near_cars: 0
+    train_near_cars: 1
     near_distance: 8.0
     label_max_distance: 70.0
     min_height_px: 20.0
