@@ -63,7 +63,10 @@ def frame_rng(config: SynthConfig, index: int, stream: int) -> np.random.Generat
 
 def near_cars_of(config: SynthConfig, index: int) -> int:
     """Extra near cars of frame ``index``: ``config.train_near_cars`` in the train frames, else 0."""
-    return config.train_near_cars if 0 <= index < config.n_train else 0
+    count = config.train_near_cars
+    if isinstance(count, bool) or int(count) != count:
+        raise ValueError(f"data.synth.train_near_cars must be a whole number of cars, got {count!r}")
+    return int(count) if 0 <= index < config.n_train else 0
 
 
 def build_scene(config: SynthConfig, rng: np.random.Generator, half_fov: float, near_cars: int = 0) -> Scene:

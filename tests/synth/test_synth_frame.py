@@ -245,6 +245,21 @@ def test_train_near_cars_add_near_cars_to_train_frames_and_leave_the_others_unch
     assert added >= 4  # most tries find free space near the camera
 
 
+def test_rendered_train_frames_get_the_near_cars_and_val_frames_stay_byte_identical() -> None:
+    kw = dict(seed=2, n_train=1, n_val=1, scale=0.25, lidar_azimuth_step_deg=1.0)
+    plain, more = SynthConfig(**kw), SynthConfig(**kw, train_near_cars=2)  # type: ignore[arg-type]
+    train = [render_frame(c, 0) for c in (plain, more)]
+    assert len(train[1].scene.objects) > len(train[0].scene.objects)
+    assert not np.array_equal(train[0].image_2, train[1].image_2)
+    val = [render_frame(c, 1) for c in (plain, more)]
+    assert np.array_equal(val[0].image_2, val[1].image_2) and np.array_equal(val[0].velodyne, val[1].velodyne)
+
+
+def test_train_near_cars_must_be_a_whole_number() -> None:
+    with pytest.raises(ValueError, match="train_near_cars"):
+        near_cars_of(SynthConfig(n_train=2, train_near_cars=1.5), 0)  # type: ignore[arg-type]
+
+
 def test_near_distance_must_lie_inside_the_distance_range() -> None:
     with pytest.raises(ValueError, match="near_distance"):
         SynthConfig(near_distance=3.0)
