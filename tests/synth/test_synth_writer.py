@@ -17,6 +17,7 @@ from pipeline.kitti.velodyne import read_velodyne
 from pipeline.synth import writer
 from pipeline.synth.config import SynthConfig
 from pipeline.synth.frame import render_frame
+from pipeline.synth.labels import difficulty
 from pipeline.synth.writer import synthesize
 
 TINY = SynthConfig(seed=5, n_train=2, n_val=1, n_test=1, scale=0.25, lidar_azimuth_step_deg=0.5)
@@ -50,6 +51,20 @@ def test_layout_and_splits(written) -> None:  # type: ignore[no-untyped-def]
     for cls, levels in summary["difficulty"].items():
         assert levels["easy"] <= levels["moderate"] <= levels["hard"] <= summary["objects"][cls]
     assert not list(root.parent.glob(".synthetic.*"))  # no temporary directory left behind
+
+
+def test_difficulty_counts_per_split_are_those_of_the_split_frames(written) -> None:  # type: ignore[no-untyped-def]
+    _, summary = written
+    by_split = summary["difficulty_by_split"]
+    assert set(by_split) == {"train", "val", "test"}
+    val = render_frame(TINY, 2).labels  # the one val frame
+    levels = difficulty(val, TINY.scale)
+    for cls, counts in by_split["val"].items():
+        for code, name in enumerate(("easy", "moderate", "hard")):
+            assert counts[name] == int(np.count_nonzero((val.type == cls) & (levels >= 0) & (levels <= code)))
+    for cls, pooled in summary["difficulty"].items():
+        for name, n in pooled.items():
+            assert n == sum(by_split[split][cls][name] for split in by_split)
 
 
 def test_written_files_read_back_with_the_kitti_readers(written) -> None:  # type: ignore[no-untyped-def]
