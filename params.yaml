@@ -8,7 +8,7 @@ data:
   synth:
     seed: 0
     n_train: 200
-    n_val: 70
+    n_val: 260
     n_test: 10
     scale: 0.5
     cars_min: 2
@@ -121,11 +121,11 @@ profile:
     - 10
     - 15
     rpn:
-      epochs: 16
+      epochs: 24
       batch_size: 4
       lr: 0.002
     rcnn:
-      epochs: 7
+      epochs: 8
       batch_size: 4
       lr: 0.002
     checkpoint_every: 50
@@ -133,7 +133,7 @@ profile:
     num_workers: 0
     nproc: 1
     device: cpu
-    threads: 1
+    threads: 0
 stereo:
   name: hd3_split
   model:

@@ -59,12 +59,12 @@ detector:                   # PointRCNN sizes and schedules (structure and const
   rcnn_nsample: 16          # (published 64; OpenPCDet 16)
   rois_per_frame: 32        # RCNN training RoIs per frame (published 64)
   gt_sample_range: [10, 15] # GT-sampling: randint(lo, hi) extra objects per frame (published 10..14)
-  rpn:                      # 0.87 s per step of 4 frames incl. augmentation on 2 idle cores (1 thread)
-    epochs: 16              # 800 steps: fitting 8 frames showed 450 too few (benchmarks/diag_detector_fit.py)
+  rpn:                      # 0.72 s per step of 4 frames incl. augmentation on 2 idle cores (2 threads; 1 thread: 1.16 s)
+    epochs: 24              # 1200 steps: fitting 8 frames showed 450 too few (benchmarks/diag_detector_fit.py)
     batch_size: 4
     lr: 2.0e-3              # one-cycle maximum (published 0.002)
-  rcnn:                     # 0.9 s per step of 4 frames (RPN forward included)
-    epochs: 7
+  rcnn:                     # 0.62 s per step of 4 frames, RPN forward included (2 threads; 1 thread: 0.78 s)
+    epochs: 8
     batch_size: 4
     lr: 2.0e-3
   checkpoint_every: 50      # steps
@@ -72,4 +72,5 @@ detector:                   # PointRCNN sizes and schedules (structure and const
   num_workers: 0
   nproc: 1
   device: cpu
-  threads: 1                # torch threads: with 2 threads on a shared 2-core machine steps were 4x slower
+  threads: 0                # torch threads, 0 = every core: 1.6x faster RPN steps than 1 thread on 2 idle cores;
+                            # set 1 when other jobs share the cores (2 contending threads made steps 4x slower)
