@@ -121,11 +121,11 @@ profile:
     - 10
     - 15
     rpn:
-      epochs: 24
+      epochs: 16
       batch_size: 4
       lr: 0.002
     rcnn:
-      epochs: 8
+      epochs: 7
       batch_size: 4
       lr: 0.002
     checkpoint_every: 50
@@ -133,7 +133,7 @@ profile:
     num_workers: 0
     nproc: 1
     device: cpu
-    threads: 0
+    threads: 1
 stereo:
   name: hd3_split
   model:

@@ -37,7 +37,7 @@ seg:                        # the segmentation network of masks=learned (stage t
   width: 0.25               # channel multiplier of the U-Net (1.0: 32..512 channels, 7.8 M parameters)
   levels: 4                 # downsamplings
   input_scale: 0.5          # the network sees the image at half size (logits resized back): 1/4 of the compute
-  epochs: 5                 # 250 steps: about 1.4 CPU-seconds each (6 min of CPU, ~3.5 min on 2 idle cores)
+  epochs: 5                 # 250 steps: 27 s on 2 idle cores
   batch_size: 4
   lr: 2.0e-3
   milestones: [4]
@@ -59,12 +59,13 @@ detector:                   # PointRCNN sizes and schedules (structure and const
   rcnn_nsample: 16          # (published 64; OpenPCDet 16)
   rois_per_frame: 32        # RCNN training RoIs per frame (published 64)
   gt_sample_range: [10, 15] # GT-sampling: randint(lo, hi) extra objects per frame (published 10..14)
-  rpn:                      # 0.72 s per step of 4 frames incl. augmentation on 2 idle cores (2 threads; 1 thread: 1.16 s)
-    epochs: 24              # 1200 steps: fitting 8 frames showed 450 too few (benchmarks/diag_detector_fit.py)
+  rpn:                      # 0.84 s per step of 4 frames incl. augmentation on 2 idle cores (1 thread)
+    epochs: 16              # 800 steps: fitting 8 frames showed 450 too few (benchmarks/diag_detector_fit.py);
+                            # 1200 (and RCNN 400) gained nothing on the LiDAR upper bound (README)
     batch_size: 4
     lr: 2.0e-3              # one-cycle maximum (published 0.002)
-  rcnn:                     # 0.62 s per step of 4 frames, RPN forward included (2 threads; 1 thread: 0.78 s)
-    epochs: 8
+  rcnn:                     # 0.8 s per step of 4 frames (RPN forward included)
+    epochs: 7
     batch_size: 4
     lr: 2.0e-3
   checkpoint_every: 50      # steps
@@ -72,5 +73,5 @@ detector:                   # PointRCNN sizes and schedules (structure and const
   num_workers: 0
   nproc: 1
   device: cpu
-  threads: 0                # torch threads, 0 = every core: 1.6x faster RPN steps than 1 thread on 2 idle cores;
-                            # set 1 when other jobs share the cores (2 contending threads made steps 4x slower)
+  threads: 1                # torch threads (0: every core, 1.3x faster steps on 2 idle cores; but beside another
+                            # job, 2 contending threads made every step about 4x slower)
