@@ -83,7 +83,8 @@ def synthesize(root: str | Path, config: SynthConfig, workers: int = 1, progress
 
     The summary holds frame counts per split, label counts per class (DontCare included), cumulative
     KITTI difficulty counts per class (easy <= moderate <= hard, heights measured with the ``scale``
-    rule of :func:`~.labels.difficulty`), the same per split in ``difficulty_by_split``, mean LiDAR points per scan, bytes on disk and timings.
+    rule of :func:`~.labels.difficulty`), the same per split in ``difficulty_by_split``, mean LiDAR
+    points per scan, bytes on disk and timings.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -148,25 +149,24 @@ def _replace(tmp: Path, root: Path) -> None:
 
 def _summary(config: SynthConfig, results: list[dict[str, Any]], seconds: float, workers: int) -> dict[str, Any]:
     objects: Counter[str] = Counter()
-    diff: Counter[str] = Counter()
-    for r in results:
-        objects.update(r["objects"])
-        diff.update(r["difficulty"])
-    classes = sorted(c for c in objects if c != "DontCare")
     by_split: dict[str, Counter[str]] = {}
     for i, r in enumerate(results):  # results follow _jobs: train, val, then test frames
+        objects.update(r["objects"])
         split = "train" if i < config.n_train else "val" if i < config.n_training else "test"
         by_split.setdefault(split, Counter()).update(r["difficulty"])
+    diff = sum(by_split.values(), Counter())
+    classes = sorted(c for c in objects if c != "DontCare")
+
+    def levels(counts: Counter[str]) -> dict[str, dict[str, int]]:
+        return {c: {d: int(counts[f"{c}/{d}"]) for d in DIFFICULTIES} for c in classes}
+
     n_frames = len(results)
     total_bytes = int(sum(r["bytes"] for r in results))
     return {
         "frames": {"train": config.n_train, "val": config.n_val, "test": config.n_test},
         "objects": {c: int(objects[c]) for c in sorted(objects)},
-        "difficulty": {c: {d: int(diff[f"{c}/{d}"]) for d in DIFFICULTIES} for c in classes},
-        "difficulty_by_split": {
-            split: {c: {d: int(counts[f"{c}/{d}"]) for d in DIFFICULTIES} for c in classes}
-            for split, counts in by_split.items()
-        },
+        "difficulty": levels(diff),
+        "difficulty_by_split": {split: levels(counts) for split, counts in by_split.items()},
         "points_per_scan": float(np.mean([r["points"] for r in results])) if results else 0.0,
         "bytes": total_bytes,
         "bytes_per_frame": total_bytes / max(n_frames, 1),
