@@ -1,5 +1,10 @@
 # The CG-Stereo stage graph. Every path comes from params.yaml (${paths.*}, ${data.root}); each stage
 # declares only the params it reads, so an override re-runs exactly the stages that depend on it.
+# No output is `persist: true`: DVC keeps no run-cache entry for a stage with one, and the training
+# stages' entries are what lets an experiment (or a seed) whose training params an earlier run had
+# restore that run's model instead of training it again. A killed training resumes from its
+# checkpoints (paths.checkpoints_dir, never a declared output) with the same weights; its dvclive
+# history then starts at the resumed step (DVC removes a stage's outputs before it runs it).
 stages:
   synthesize:
     cmd: python -m stages.synthesize
@@ -186,11 +191,9 @@ stages:
       metrics:
         - ${paths.logs_dir}/stereo_${item}/metrics.json:
             cache: false
-            persist: true
       plots:
         - ${paths.logs_dir}/stereo_${item}/plots/metrics:
             cache: false
-            persist: true
             x: step
 
   infer_stereo_shard:
@@ -359,11 +362,9 @@ stages:
     metrics:
       - ${paths.logs_dir}/seg/metrics.json:
           cache: false
-          persist: true
     plots:
       - ${paths.logs_dir}/seg/plots/metrics:
           cache: false
-          persist: true
           x: step
 
   segment:
@@ -621,15 +622,12 @@ stages:
       metrics:
         - ${paths.logs_dir}/detector_${item}_rcnn/metrics.json:
             cache: false
-            persist: true
       plots:
         - ${paths.logs_dir}/detector_${item}_rpn/plots/metrics:
             cache: false
-            persist: true
             x: step
         - ${paths.logs_dir}/detector_${item}_rcnn/plots/metrics:
             cache: false
-            persist: true
             x: step
 
   detect_shard:

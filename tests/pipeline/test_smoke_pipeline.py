@@ -247,3 +247,28 @@ def test_shard_stages_run_side_by_side_and_merge_to_the_same_outputs(project: Pa
         assert json.loads(_run(["dvc", "status", "--json"], project)) == {}
     finally:
         params.write_text(original)
+
+
+def test_a_training_run_seen_before_is_restored_from_the_run_cache(project: Path) -> None:
+    """No training output is ``persist``, so DVC keeps a run-cache entry for every training stage: back at
+    params an earlier run had, the stage restores that run's model and logs instead of training again (a
+    queue of ablation rows or seeds trains each distinct network once)."""
+    params = project / "params.yaml"
+    original = params.read_text()
+    training = {"train_stereo@car", "train_seg", "train_detector@car"}
+    models = ("data/models/stereo/car.pt", "data/models/seg.pt", "data/models/detector/car.pt")
+    try:
+        _run(["dvc", "exp", "run", *[arg for o in TINY for arg in ("-S", o)]], project)  # the defaults, seed 0
+        before = {m: (project / m).read_bytes() for m in models}
+        out = _run(["dvc", "exp", "run", *[arg for o in [*TINY, "seed=1"] for arg in ("-S", o)]], project)
+        assert training <= set(re.findall(r"Running stage '([^']+)'", out)), out
+        assert any((project / m).read_bytes() != before[m] for m in models)
+        out = _run(["dvc", "exp", "run", *[arg for o in TINY for arg in ("-S", o)]], project)
+        ran = set(re.findall(r"Running stage '([^']+)'", out))
+        restored = set(re.findall(r"Stage '([^']+)' is cached - skipping run", out))
+        assert not ran & training and training <= restored, out
+        assert {m: (project / m).read_bytes() for m in models} == before
+        assert (project / "data/logs/stereo_car/plots/metrics/train/lr.tsv").is_file()
+        assert json.loads(_run(["dvc", "status", "--json"], project)) == {}
+    finally:
+        params.write_text(original)
