@@ -3,8 +3,8 @@
 # No output is `persist: true`: DVC keeps no run-cache entry for a stage with one, and the training
 # stages' entries are what lets an experiment (or a seed) whose training params an earlier run had
 # restore that run's model instead of training it again. A killed training resumes from its
-# checkpoints (paths.checkpoints_dir, never a declared output) with the same weights; its dvclive
-# history then starts at the resumed step (DVC removes a stage's outputs before it runs it).
+# checkpoints (paths.checkpoints_dir, never a declared output) with the same weights, and writes back
+# the dvclive history each checkpoint keeps (DVC removes a stage's outputs before it runs it).
 stages:
   synthesize:
     cmd: python -m stages.synthesize

@@ -74,9 +74,11 @@ Logging (:mod:`pipeline.train.live`)
     no dvc.yaml, no experiment, no Studio/network. Per step ``train/<loss>`` (window means) and
     ``train/lr``; per epoch ``epoch``, ``lr``, ``train_epoch/<loss>``, ``val/<metric>``.
 
-In ``dvc.yaml`` the checkpoint folder and the dvclive files must outlive a killed run for it to
-resume: declare them ``persist: true`` (DVC deletes other outputs before it re-runs a stage), or keep
-the checkpoint folder out of the declared outputs.
+In ``dvc.yaml`` the checkpoint folder must outlive a killed run for it to resume: DVC deletes a
+stage's declared outputs before it re-runs the stage, so the checkpoint folder is no declared output.
+The dvclive files are (outputs are never ``persist: true``, which would cost the stage its run-cache
+entry): each checkpoint keeps a copy of the log folder, and a resumed ``fit`` writes it back first, so
+the history of a killed and resumed run equals an uninterrupted run's.
 """
 
 from pipeline.train.checkpoint import load_checkpoint, load_model, read_model_meta, save_model

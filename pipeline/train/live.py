@@ -10,6 +10,11 @@ network request is made, whatever the environment says.
 Steps are global optimizer steps set explicitly on every call, so a resumed run continues the same
 step axis. On resume, rows logged after the checkpoint being resumed (by the run that was killed)
 are cut from the ``.tsv`` files first, so every step appears once.
+
+A checkpoint also keeps the folder's files as they were when it was written (:meth:`MetricLogger.snapshot`),
+and a resumed run writes them back before it continues (:meth:`MetricLogger.restore`): DVC removes a
+stage's declared outputs before it runs the stage again, log folder included, so without them a
+killed training's history would restart at the resumed step.
 """
 
 from __future__ import annotations
@@ -90,6 +95,27 @@ class MetricLogger:
         if after is not None:
             truncate_after(self.directory, after)
         self._live = _file_only_live(self.directory, resume=after is not None)
+
+    def snapshot(self) -> dict[str, str]:
+        """The text of every file under the folder, keyed by its POSIX path relative to the folder
+        (empty when the folder does not exist): what a checkpoint keeps of the log."""
+        if not self.directory.is_dir():
+            return {}
+        return {f.relative_to(self.directory).as_posix(): f.read_text(encoding="utf-8")
+                for f in sorted(self.directory.rglob("*")) if f.is_file()}  # fmt: skip
+
+    def restore(self, files: Mapping[str, str]) -> None:
+        """Write the files of a :meth:`snapshot` back into the folder, replacing those of the same name.
+
+        Rows the killed run logged after its snapshot are in no file written here; ``open`` with the
+        checkpoint's step then cuts any later rows that a surviving folder still holds."""
+        for name, text in files.items():
+            rel = Path(name)
+            if rel.is_absolute() or ".." in rel.parts:
+                raise ValueError(f"log snapshot names a path outside {self.directory}: {name!r}")
+            target = self.directory / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(text, encoding="utf-8")
 
     def log(self, step: int, metrics: Mapping[str, float]) -> None:
         """Record ``metrics`` at global ``step`` (one row per metric) and refresh ``metrics.json``."""

@@ -197,6 +197,7 @@ class _Run:
     val_prefix: str = "val/"
     progress: _Progress = field(default_factory=_Progress)
     history: list[dict[str, float]] = field(default_factory=list)
+    saved_log: dict[str, str] | None = None  # the log folder's files when the resumed checkpoint was written
 
 
 def move_to(obj: Any, device: torch.device) -> Any:
@@ -237,6 +238,7 @@ def _save(run: _Run) -> None:
             "world_size": run.ctx.world_size,
             "history": run.history,
             "ema": None if run.ema is None else run.ema.state_dict(),
+            "log": None if run.logger is None else run.logger.snapshot(),
         },
         run.path,
     )
@@ -293,6 +295,7 @@ def _restore(run: _Run, restart_on_mismatch: bool) -> int | None:
     run.model.load_state_dict(data["model"])
     run.progress = progress
     run.history = list(data["history"])
+    run.saved_log = data.get("log")  # absent from checkpoints written before logs were kept
     return run.progress.step
 
 
@@ -452,6 +455,8 @@ def fit(
                 model, device_ids=ids, find_unused_parameters=find_unused_parameters
             )
         if main_logger is not None:
+            if resumed is not None and run.saved_log:
+                main_logger.restore(run.saved_log)  # the rows DVC removed with the stage's outputs
             main_logger.open(resume_step=resumed)
         try:
             while run.progress.epoch < schedule.epochs:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import torch
 from torch import nn
 from train_toy_job import ToyRegression, build_model, mse_loss, parse, toy_schedule, train, val_mse
 
-from pipeline.train import CheckpointError, StepInfo, TrainSchedule, fit, move_to, seed_everything
+from pipeline.train import CheckpointError, MetricLogger, StepInfo, TrainSchedule, fit, move_to, seed_everything
 from pipeline.train.checkpoint import read_archive
 
 
@@ -87,6 +88,35 @@ def test_interrupted_and_resumed_in_process_equals_uninterrupted(tmp_path: Path)
     assert resumed.step == reference.step == 12
     assert _equal(resumed.model, reference.model)
     assert resumed.history == reference.history
+
+
+def test_a_resumed_run_writes_back_the_log_dvc_removed(tmp_path: Path) -> None:
+    """DVC deletes a stage's outputs (the dvclive folder) before it runs the stage again: the resumed
+    run restores the rows of its checkpoint, so its log equals an uninterrupted run's file for file."""
+    reference = train(_args(tmp_path / "ref", "--live-dir", str(tmp_path / "ref" / "live")))
+    live = tmp_path / "cut" / "live"
+    args = _args(tmp_path / "cut", "--live-dir", str(live))
+
+    def stop(info: StepInfo) -> None:
+        if info.step == 7:
+            raise _Interrupt
+
+    with pytest.raises(_Interrupt):
+        train(args, on_step=stop)
+    shutil.rmtree(live)  # what `dvc repro` does to the declared log folder
+    resumed = train(args)
+    assert resumed.resumed_from_step == 6 and reference.step == 12
+    want, got = MetricLogger(tmp_path / "ref" / "live").snapshot(), MetricLogger(live).snapshot()
+    assert "plots/metrics/train/total.tsv" in want
+    assert got == want
+    steps = [line.split("\t")[0] for line in got["plots/metrics/train/total.tsv"].splitlines()[1:]]
+    assert steps == ["2", "4", "6", "8", "10", "12"]
+
+
+def test_a_log_snapshot_cannot_write_outside_its_folder(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="outside"):
+        MetricLogger(tmp_path / "live").restore({"../escape.tsv": "step\n"})
+    assert not (tmp_path / "escape.tsv").exists()
 
 
 class _GlobalNoise(ToyRegression):
