@@ -85,16 +85,18 @@ profile:
     width: 0.25
     levels: 4
     input_scale: 0.5
-    epochs: 5
+    epochs: 20
     batch_size: 4
     lr: 0.002
     milestones:
-    - 4
+    - 16
     gamma: 0.3
     crop:
     - 128
     - 256
     fg_weight: 2.0
+    class_balance: 0.5
+    class_weight_cap: 10.0
     checkpoint_every: 50
     log_every: 5
     num_workers: 0

@@ -103,6 +103,8 @@ class SegTrainConfig:
     gamma: float
     crop: list[int]
     fg_weight: float
+    class_balance: float
+    class_weight_cap: float
     checkpoint_every: int
     log_every: int
     num_workers: int

@@ -18,7 +18,15 @@ from typing import Any
 
 import torch
 
-from pipeline.masks.segment import SegEvaluator, SegFrameSet, augment_seg, predict, seg_loss
+from pipeline.masks.segment import (
+    SegEvaluator,
+    SegFrameSet,
+    augment_seg,
+    class_pixel_counts,
+    class_weights,
+    predict,
+    seg_loss,
+)
 from pipeline.masks.segnet import SegNet, SegNetConfig, save_seg_model
 from pipeline.train import MetricLogger, TrainSchedule, fit, seed_everything
 from stages.config import ParamsError, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
@@ -58,8 +66,14 @@ def main(argv: list[str] | None = None) -> None:
                              gamma=cfg.gamma, checkpoint_every=cfg.checkpoint_every, log_every=cfg.log_every,
                              num_workers=cfg.num_workers, seed=seed, drop_last=True)  # fmt: skip
 
+    counts = class_pixel_counts(train_set)
+    weights = class_weights(counts, cfg.fg_weight, cfg.class_balance, cfg.class_weight_cap)
+    print("train_seg: class weights " + ", ".join(
+        f"{c} {w:.2f} ({n} px)" for c, w, n in zip(config.classes, weights, counts, strict=True) if n))  # fmt: skip
+    weight_tensor = torch.as_tensor(weights, dtype=torch.float32)
+
     def loss_fn(m: torch.nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
-        return {"total": seg_loss(m(batch["image"]), batch["target"], cfg.fg_weight)}
+        return {"total": seg_loss(m(batch["image"]), batch["target"], weight_tensor)}
 
     ckpt_dir = Path(paths.checkpoints_dir) / "seg"
     start = time.perf_counter()
@@ -70,6 +84,7 @@ def main(argv: list[str] | None = None) -> None:
     seconds = time.perf_counter() - start
     save_seg_model(paths.seg_model, result.model,  # type: ignore[arg-type]
                    {"steps": result.step, "history": result.history, "train_seconds": seconds,
+                    "class_weights": dict(zip(config.classes, weights.tolist(), strict=True)),
                     "torch_threads": torch.get_num_threads()})  # fmt: skip
     shutil.rmtree(ckpt_dir, ignore_errors=True)
     last = result.history[-1] if result.history else {}

@@ -37,13 +37,15 @@ seg:                        # the segmentation network of masks=learned (stage t
   width: 0.25               # channel multiplier of the U-Net (1.0: 32..512 channels, 7.8 M parameters)
   levels: 4                 # downsamplings
   input_scale: 0.5          # the network sees the image at half size (logits resized back): 1/4 of the compute
-  epochs: 5                 # 250 steps: 27 s on 2 idle cores
+  epochs: 20                # 1000 steps: 226 s on one thread beside two other jobs (5 epochs: no pedestrian or cyclist pixel)
   batch_size: 4
   lr: 2.0e-3
-  milestones: [4]
+  milestones: [16]
   gamma: 0.3
   crop: [128, 256]          # pixels (h, w)
   fg_weight: 2.0            # cross-entropy weight of object classes relative to background
+  class_balance: 0.5        # object classes also weighted (n_max / n_c) ** balance by train pixel counts
+  class_weight_cap: 10.0    # upper bound of that factor
   checkpoint_every: 50      # steps
   log_every: 5
   num_workers: 0

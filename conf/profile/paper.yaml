@@ -39,6 +39,8 @@ seg:
   gamma: 0.1
   crop: [320, 896]
   fg_weight: 2.0
+  class_balance: 0.5        # object classes also weighted (n_max / n_c) ** balance by train pixel counts
+  class_weight_cap: 10.0    # upper bound of that factor
   checkpoint_every: 500
   log_every: 20
   num_workers: 8

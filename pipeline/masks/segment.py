@@ -97,10 +97,40 @@ def augment_seg(sample: dict[str, Any], rng: np.random.Generator, crop: tuple[in
     return {"image": normalize_image(np.ascontiguousarray(image)), "target": torch.from_numpy(np.ascontiguousarray(target))}
 
 
-def seg_loss(logits: torch.Tensor, target: torch.Tensor, fg_weight: float) -> torch.Tensor:
-    """Cross-entropy, object classes weighted ``fg_weight`` relative to background."""
-    weight = torch.full((logits.shape[1],), float(fg_weight), device=logits.device)
-    weight[0] = 1.0
+def class_pixel_counts(dataset: SegFrameSet) -> np.ndarray:
+    """(C,) int64 number of pixels of each of ``dataset.classes`` over the dataset's frames."""
+    counts = np.zeros(len(dataset.classes), np.int64)
+    for i in range(len(dataset)):
+        counts += np.bincount(dataset[i]["target"].ravel(), minlength=len(dataset.classes))[: len(counts)]
+    return counts
+
+
+def class_weights(counts: np.ndarray, fg_weight: float, balance: float, cap: float) -> np.ndarray:
+    """(C,) float64 cross-entropy weights: background (index 0) 1; object class c
+    ``fg_weight * min((n_max / n_c) ** balance, cap)``, with ``n_c`` its pixel count and ``n_max`` that
+    of the most frequent object class (inverse-frequency balancing; ``balance`` 0: every object class
+    ``fg_weight``, 1: weights inversely proportional to the pixel counts). A class with no pixel gets
+    ``fg_weight * cap`` (it is never a target, so its weight changes no loss)."""
+    if balance < 0 or cap < 1:
+        raise ValueError(f"class balance must be >= 0 and its cap >= 1, got {balance}, {cap}")
+    counts = np.asarray(counts, np.float64)
+    weights = np.ones(len(counts))
+    objects = counts[1:]
+    n_max = objects.max() if len(objects) else 0.0
+    with np.errstate(divide="ignore"):
+        ratio = np.where(objects > 0, n_max / np.maximum(objects, 1.0), np.inf)
+    weights[1:] = fg_weight * np.minimum(ratio**balance if balance else np.ones_like(ratio), cap)
+    return weights
+
+
+def seg_loss(logits: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | float) -> torch.Tensor:
+    """Cross-entropy over the (N, C, H, W) logits with per-class ``weights`` (C,) (see :func:`class_weights`);
+    a float weights every object class by it relative to background."""
+    if isinstance(weights, torch.Tensor):
+        weight = weights.to(device=logits.device, dtype=logits.dtype)
+    else:
+        weight = torch.full((logits.shape[1],), float(weights), device=logits.device, dtype=logits.dtype)
+        weight[0] = 1.0
     return F.cross_entropy(logits, target, weight=weight)
 
 

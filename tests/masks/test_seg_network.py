@@ -12,6 +12,7 @@ from pipeline.masks.segment import (
     SegEvaluator,
     augment_seg,
     class_map,
+    class_weights,
     instances_from_classes,
     predict,
     seg_classes,
@@ -125,3 +126,26 @@ def test_learns_a_colour_rule() -> None:
     cls, prob, fg = predict(net, images[0])
     assert (cls == targets[0]).mean() > 0.8  # chance: 1 / 3
     assert prob.min() >= 0 and prob.max() <= 1 and ((fg > 0.5) == (targets[0] > 0)).mean() > 0.8
+
+
+def test_class_weights_balance_by_inverse_pixel_frequency() -> None:
+    counts = np.array([1000, 400, 100, 0, 1])  # background, Car, Pedestrian, an absent class, a rare one
+    np.testing.assert_allclose(class_weights(counts, 2.0, 0.0, 10.0), [1.0, 2.0, 2.0, 2.0, 2.0])
+    # balance 0.5: Pedestrian sqrt(400 / 100) = 2 -> 4; the rare class sqrt(400) = 20, capped at 10 -> 20
+    np.testing.assert_allclose(class_weights(counts, 2.0, 0.5, 10.0), [1.0, 2.0, 4.0, 20.0, 20.0])
+    np.testing.assert_allclose(class_weights(counts, 1.0, 1.0, 1000.0), [1.0, 1.0, 4.0, 1000.0, 400.0])
+    with pytest.raises(ValueError, match="balance"):
+        class_weights(counts, 2.0, -1.0, 10.0)
+
+
+def test_seg_loss_weights_a_class_by_its_weight() -> None:
+    """Per-class weights enter the cross-entropy as torch's weighted mean: a pixel of a class weighted 3
+    counts three times (hand-computed on two pixels)."""
+    logits = torch.zeros(1, 3, 1, 2)
+    logits[0, 1, 0, 0] = 1.0  # pixel 0: class 1 favoured; pixel 1: uniform
+    target = torch.tensor([[[1, 2]]])
+    l0 = -torch.log_softmax(logits[0, :, 0, 0], 0)[1]
+    l1 = -torch.log_softmax(logits[0, :, 0, 1], 0)[2]
+    got = seg_loss(logits, target, torch.tensor([1.0, 1.0, 3.0]))
+    torch.testing.assert_close(got, (l0 + 3 * l1) / 4)
+    torch.testing.assert_close(seg_loss(logits, target, 2.0), (l0 + l1) / 2)  # equal object weights cancel
