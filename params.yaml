@@ -113,10 +113,10 @@ profile:
     sa_nsamples:
     - 16
     - 32
-    roi_points: 128
+    roi_points: 512
     rcnn_npoints:
-    - 32
-    - 8
+    - 64
+    - 16
     rcnn_nsample: 16
     rois_per_frame: 32
     gt_sample_range:

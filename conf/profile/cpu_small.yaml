@@ -56,8 +56,8 @@ detector:                   # PointRCNN sizes and schedules (structure and const
   width: 0.5                # MLP width multiplier (1.0 = published)
   sa_npoints: [1024, 256, 64, 16]    # published 4096, 1024, 256, 64
   sa_nsamples: [16, 32]
-  roi_points: 128           # points pooled per RoI (published 512)
-  rcnn_npoints: [32, 8]     # RCNN set-abstraction centres (published 128, 32)
+  roi_points: 512           # points pooled per RoI (as published; 128 lost 12 AP3D at IoU 0.5 and 0.7 on LiDAR, README)
+  rcnn_npoints: [64, 16]    # RCNN set-abstraction centres (published 128, 32: over the 20-minute budget, README)
   rcnn_nsample: 16          # (published 64; OpenPCDet 16)
   rois_per_frame: 32        # RCNN training RoIs per frame (published 64)
   gt_sample_range: [10, 15] # GT-sampling: randint(lo, hi) extra objects per frame (published 10..14)
@@ -66,7 +66,7 @@ detector:                   # PointRCNN sizes and schedules (structure and const
                             # 1200 (and RCNN 400) gained nothing on the LiDAR upper bound (README)
     batch_size: 4
     lr: 2.0e-3              # one-cycle maximum (published 0.002)
-  rcnn:                     # 0.8 s per step of 4 frames (RPN forward included)
+  rcnn:                     # 2.0 s per step of 4 frames (RPN forward included) beside 2-3 other jobs
     epochs: 7
     batch_size: 4
     lr: 2.0e-3
