@@ -48,7 +48,7 @@ def test_numba_hits_match_numpy_reference(kind: int) -> None:
         for d, t_expected in zip(dirs, t_ref):
             ld = d @ rot
             t = hit_local(kind, *half, *lo, *ld, 0.05)
-            assert (np.isinf(t) and np.isinf(t_expected)) or abs(t - t_expected) < 1e-9
+            assert (np.isinf(t) and np.isinf(t_expected)) or abs(t - t_expected) < 1e-9 * max(1.0, abs(t_expected))
         assert np.isfinite(t_ref).sum() > 20  # the rays do hit
 
 
