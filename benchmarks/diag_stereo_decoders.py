@@ -78,6 +78,9 @@ def main() -> None:
     gt = StoreReader(paths.depth_gt, DEPTH_GT).split("val")
     gt_masks = StoreReader(paths.masks_gt, MASKS).split("val")
     test_masks = StoreReader(masks_cfg.store, MASKS).split("val")
+    for path, reader in ((paths.depth_gt, gt), (paths.masks_gt, gt_masks), (masks_cfg.store, test_masks)):
+        if reader.frame_ids != frames.frame_ids:
+            raise SystemExit(f"{path}: its val frames differ from {paths.frames}'s; re-run dvc repro")
     runs = ("pipeline", "fg decoder alone", "bg decoder alone", "SGBM")
     cols: dict[str, list[np.ndarray]] = {k: [] for k in (*runs, "depth", "in_mask", "edge")}
     for i in range(0, len(frames), args.every):
