@@ -161,6 +161,7 @@ stereo:
     - 1.0
     pc_beta: 1.0
     decomposition: predicted
+    fg_depth_weight: 0.5
   init_checkpoint: null
   sync_split_decoders: false
 masks:

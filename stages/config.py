@@ -138,6 +138,7 @@ class StereoLossConfig:
     level_weights: list[float]
     pc_beta: float
     decomposition: str
+    fg_depth_weight: float = 0.0  # L_fg weights its pixels by depth ** p (pipeline.stereo.losses.depth_weights)
 
 
 @dataclass(frozen=True)

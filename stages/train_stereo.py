@@ -103,7 +103,8 @@ def make_loss(stereo: StereoConfig, levels: slice = slice(None)) -> Any:
         return stereo_loss(out, batch["disparity"], batch["fg"], lambda_fg=lam, alpha=loss_cfg.alpha,
                            focal_u=batch["focal_u"], baseline=batch["baseline"], P2=batch["P2"],
                            level_weights=level_weights, pc_beta=loss_cfg.pc_beta,
-                           decomposition=loss_cfg.decomposition)  # type: ignore[arg-type]  # fmt: skip
+                           decomposition=loss_cfg.decomposition,  # type: ignore[arg-type]
+                           fg_depth_weight=loss_cfg.fg_depth_weight)  # fmt: skip
 
     return loss_fn
 

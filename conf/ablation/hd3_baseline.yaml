@@ -7,5 +7,6 @@ stereo:
   loss:
     lambda_fg: null
     alpha: 0.0
+    fg_depth_weight: 0.0
 detector:
   use_confidence: false

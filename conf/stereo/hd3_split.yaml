@@ -14,5 +14,9 @@ loss:
   level_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
   pc_beta: 1.0              # smooth-L1 transition of L_pc, metres
   decomposition: predicted  # GT residuals relative to the predicted coarser levels (as HD3 trains)
+  # L_fg weights each foreground pixel by depth ** p (0: alike, as the paper). Car pixels per object fall
+  # as 1 / depth^2, so with p = 0 the near cars outvote the far ones and the foreground decoder
+  # collapses onto near disparities (benchmarks/diag_stereo_decoders.py); p = 0.5 removes the collapse.
+  fg_depth_weight: 0.5
 init_checkpoint: null       # a published HD3 stereo checkpoint to start from (both decoders get its weights)
 sync_split_decoders: false # both split decoder chains start from the same initial weights (the paper)

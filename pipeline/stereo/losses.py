@@ -81,6 +81,21 @@ def kl_per_pixel(target: torch.Tensor, log_pred: torch.Tensor) -> torch.Tensor:
     return terms.sum(1, keepdim=True)
 
 
+def depth_weights(gt_level: torch.Tensor, valid: torch.Tensor, power: float) -> torch.Tensor:
+    """Per-pixel weights that grow with GT depth: (B, 1, h, w) GT disparity (px) and validity -> weights.
+
+    The weight is ``d ** -power`` on valid pixels (``d`` clamped to 1e-3 px) and 0 elsewhere; since depth
+    is ``f * b / d``, it is proportional to ``depth ** power``. ``power`` 0 gives the validity mask
+    itself. A mean weighted by it lets far pixels, whose count falls as 1 / depth^2, count more.
+    """
+    if power < 0:
+        raise ValueError(f"the depth-weight power must be >= 0, got {power}")
+    ok = valid.to(gt_level.dtype)
+    if power == 0:
+        return ok
+    return ok * gt_level.clamp_min(1e-3) ** -power
+
+
 def _weighted_mean(values: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     return (values * weights).sum() / weights.sum().clamp_min(1e-6)
 
@@ -143,7 +158,8 @@ def stereo_loss(outputs: dict[str, Any], gt_disp: torch.Tensor, fg_mask: torch.T
                 lambda_fg: float, alpha: float, focal_u: Any = None, baseline: Any = None, P2: Any = None,
                 level_weights: Sequence[float] | None = None, valid: torch.Tensor | None = None,
                 gt_depth: torch.Tensor | None = None, decomposition: Decomposition = "predicted",
-                pc_beta: float = 1.0, min_disparity: float = 1.0) -> dict[str, torch.Tensor]:
+                pc_beta: float = 1.0, min_disparity: float = 1.0, fg_depth_weight: float = 0.0
+                ) -> dict[str, torch.Tensor]:
     """The CG-Stereo training loss for one batch of :class:`HD3Stereo` outputs.
 
     ``gt_disp`` (B, 1, H, W) px, 0 = invalid (the padded size of the images); ``fg_mask``
@@ -152,11 +168,15 @@ def stereo_loss(outputs: dict[str, Any], gt_disp: torch.Tensor, fg_mask: torch.T
     only when ``alpha > 0``;
     ``gt_depth`` optional (B, 1, H, W) completed depth, m. ``lambda_fg`` in [0, 1]; ``alpha`` >= 0
     (0 removes L_pc); ``level_weights`` per level, coarse to fine (default all 1).
+    ``fg_depth_weight`` p >= 0: L_fg averages each level's KL with weights ``depth ** p``
+    (:func:`depth_weights`, from the level's GT disparity); 0 weights every foreground pixel alike.
+    L_bg always weights its pixels alike.
 
     Returns scalar tensors ``total``, ``fg``, ``bg``, ``pc`` and ``fg_level{l}``, ``bg_level{l}``.
     """
-    if not 0.0 <= lambda_fg <= 1.0 or alpha < 0:
-        raise ValueError(f"need 0 <= lambda_fg <= 1 and alpha >= 0, got {lambda_fg}, {alpha}")
+    if not 0.0 <= lambda_fg <= 1.0 or alpha < 0 or fg_depth_weight < 0:
+        raise ValueError(f"need 0 <= lambda_fg <= 1, alpha >= 0 and fg_depth_weight >= 0, "
+                         f"got {lambda_fg}, {alpha}, {fg_depth_weight}")
     disparity = outputs["disparity"]
     if gt_disp.shape != disparity.shape:
         raise ValueError(f"gt_disp {tuple(gt_disp.shape)} must match the prediction {tuple(disparity.shape)}")
@@ -175,7 +195,11 @@ def stereo_loss(outputs: dict[str, Any], gt_disp: torch.Tensor, fg_mask: torch.T
     for lvl, (t, ok, lq, wl) in enumerate(zip(targets, valids, log_dens, weights, strict=True)):
         kl = kl_per_pixel(t, lq)
         m = mask_to_level(fg, outputs["strides"][lvl])
-        out[f"fg_level{lvl}"] = _weighted_mean(kl, m * ok)
+        if fg_depth_weight == 0:
+            ok_fg = ok.to(kl.dtype)
+        else:
+            ok_fg = depth_weights(downsample_disparity(gt, outputs["strides"][lvl])[0], ok, fg_depth_weight)
+        out[f"fg_level{lvl}"] = _weighted_mean(kl, m * ok_fg)
         out[f"bg_level{lvl}"] = _weighted_mean(kl, (1.0 - m) * ok)
         loss_fg = loss_fg + wl * out[f"fg_level{lvl}"]
         loss_bg = loss_bg + wl * out[f"bg_level{lvl}"]

@@ -11,12 +11,13 @@ from pipeline.stereo.correlation import upsample_disparity
 from pipeline.stereo.density import density_to_residual
 from pipeline.stereo.losses import (
     density_targets,
+    depth_weights,
     downsample_disparity,
     kl_per_pixel,
     point_cloud_loss,
     stereo_loss,
 )
-from pipeline.stereo.model import HD3Stereo, StereoNetConfig
+from pipeline.stereo.model import HD3Stereo, StereoNetConfig, mask_to_level
 
 STRIDES = [64, 32, 16, 8, 4, 2]
 BINS = [9] * 6
@@ -138,3 +139,37 @@ def test_level_weights_and_decomposition_options(outputs_and_gt) -> None:  # typ
         stereo_loss(out, gt, fg, lambda_fg=0.5, alpha=1.0)
     with pytest.raises(ValueError, match="must match"):
         stereo_loss(out, gt[..., :32, :], fg, lambda_fg=0.5, alpha=0.0)
+
+
+def test_depth_weights_by_hand() -> None:
+    g = torch.tensor([[[[10.0, 40.0], [0.0, 20.0]]]])
+    ok = g > 0
+    assert depth_weights(g, ok, 1.0).flatten().tolist() == pytest.approx([0.1, 0.025, 0.0, 0.05])
+    assert depth_weights(g, ok, 2.0).flatten().tolist() == pytest.approx([0.01, 0.000625, 0.0, 0.0025])
+    assert depth_weights(g, ok, 0.0).flatten().tolist() == [1.0, 1.0, 0.0, 1.0]
+    with pytest.raises(ValueError, match="power"):
+        depth_weights(g, ok, -0.5)
+
+
+def test_fg_depth_weight_reweights_only_the_foreground_term(outputs_and_gt) -> None:  # type: ignore[no-untyped-def]
+    out, gt, fg = outputs_and_gt
+    gt = gt.clone()
+    gt[..., 64:] = torch.where(gt[..., 64:] > 0, 24.0, 0.0)  # two depths inside the foreground box
+    plain = stereo_loss(out, gt, fg, lambda_fg=0.6, alpha=0.0)
+    p0 = stereo_loss(out, gt, fg, lambda_fg=0.6, alpha=0.0, fg_depth_weight=0.0)
+    p1 = stereo_loss(out, gt, fg, lambda_fg=0.6, alpha=0.0, fg_depth_weight=1.0)
+    for key in plain:
+        assert torch.equal(plain[key], p0[key]), key
+    torch.testing.assert_close(p1["bg"], plain["bg"])
+    assert abs(float(p1["fg"] - plain["fg"])) > 1e-4
+    # the finest level by hand: KL averaged with weights mask * valid / GT disparity
+    s = out["strides"][-1]
+    targets, valids = density_targets(gt, out["strides"], [t.shape[1] for t in out["log_density"]],
+                                      out["prior_levels"])
+    kl = kl_per_pixel(targets[-1], out["log_density"][-1])
+    g, _ = downsample_disparity(gt, s)
+    w = mask_to_level(fg, s) * valids[-1] / g.clamp_min(1e-3)
+    expected = (kl * w).sum() / w.sum()
+    torch.testing.assert_close(p1[f"fg_level{len(targets) - 1}"], expected)
+    with pytest.raises(ValueError, match="fg_depth_weight"):
+        stereo_loss(out, gt, fg, lambda_fg=0.6, alpha=0.0, fg_depth_weight=-1.0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -139,3 +140,21 @@ def test_per_step_schedule_resumes_exactly(tmp_path: Path) -> None:
     assert resumed.resumed_from_step == 4
     for a, b in zip(whole.parameters(), resumed.model.parameters(), strict=True):
         assert torch.equal(a, b)
+
+
+def test_make_loss_reads_the_foreground_depth_weight() -> None:
+    params = yaml.safe_load(compose(["profile=tiny"], conf_dir=ROOT / "conf"))
+    tcfg = load_section(params, "profile.stereo", StereoTrainConfig)
+    stereo = load_section(params, "stereo", StereoConfig)
+    assert stereo.loss.fg_depth_weight == 0.5  # the default split group's choice
+    seed_everything(0)
+    model = HD3Stereo(net_config(stereo, tcfg)).eval()
+    batch = torch.utils.data.default_collate([_sample(np.random.default_rng(3)) for _ in range(2)])
+    batch["disparity"][..., 32:, :] = 12.0  # two depths inside the foreground
+    terms = {}
+    for p in (0.0, 0.5):
+        variant = replace(stereo, loss=replace(stereo.loss, fg_depth_weight=p))
+        with torch.no_grad():
+            terms[p] = make_loss(variant, decoded_levels(tcfg))(model, batch)
+    torch.testing.assert_close(terms[0.0]["bg"], terms[0.5]["bg"])
+    assert abs(float(terms[0.0]["fg"] - terms[0.5]["fg"])) > 1e-5
