@@ -23,6 +23,7 @@ from pipeline.report.experiments import Experiment, flatten, row_params
 
 DIFFS = ("easy", "moderate", "hard")
 Extract = Callable[[Experiment], dict[str, float | None]]
+Select = Callable[[Sequence[Experiment]], tuple[list[Experiment], str]]
 
 
 def _get(tree: Any, *keys: str) -> float | None:
@@ -97,6 +98,27 @@ def ablation_label(exp: Experiment) -> str:
     return ABLATION_ROWS.get(flags, "split {} / L_pc {} / confidence {}".format(*("yes" if f else "no" for f in flags)))
 
 
+FULL_METHOD = ABLATION_ROWS[(True, True, True)]
+
+
+def ablation_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str]:
+    """Table IV's experiments: those with the test-time masks of the method (not the oracle ``labels``,
+    which are Table V's row), or every experiment when none has other masks; and a note that says so."""
+    kept = [e for e in exps if e.param("masks.name") != "labels"]
+    if kept and len(kept) < len(exps):
+        return kept, "rows with labelled (oracle) masks left out: they are Table V's"
+    return list(exps), ""
+
+
+def masks_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str]:
+    """Table V's experiments: the full method's (split decoders, L_pc, confidence) with either masks, or
+    every experiment when none is the full method; and a note that says so."""
+    kept = [e for e in exps if ablation_label(e) == FULL_METHOD]
+    if kept and len(kept) < len(exps):
+        return kept, f"only the full method's rows ({FULL_METHOD}): the masks are the one difference"
+    return list(exps), ""
+
+
 def masks_label(exp: Experiment) -> str:
     name = exp.param("masks.name")
     return {"learned": "estimated masks (learned)", "labels": "labelled masks (oracle)",
@@ -114,6 +136,7 @@ class TableSpec:
     label: Callable[[Experiment], str] | None = None
     paper: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     note: str = ""
+    select: Select | None = None  # which experiments the table holds (and a note saying so); None: all
 
 
 def _cols(extract: Extract) -> tuple[str, ...]:
@@ -130,9 +153,11 @@ TABLES = (
     TableSpec("table_iv", "Table IV: ablation, foreground depth and car moderate AP at 0.7 IoU (R11), val",
               _cols(_depth_and_car_moderate), _depth_and_car_moderate, ablation_label, paper.TABLE_IV,
               note="rows from params: stereo.model.split, stereo.loss.alpha > 0 (L_pc), detector.use_confidence; "
-                   "absRel / SILog over every foreground pixel with LiDAR ground truth"),
+                   "absRel / SILog over every foreground pixel with LiDAR ground truth",
+              select=ablation_experiments),
     TableSpec("table_v", "Table V: estimated vs labelled masks, car moderate AP at 0.7 IoU (R11), val",
-              _cols(_car_moderate), _car_moderate, masks_label, paper.TABLE_V, note="rows from params: masks.name"),
+              _cols(_car_moderate), _car_moderate, masks_label, paper.TABLE_V, note="rows from params: masks.name",
+              select=masks_experiments),
 )  # fmt: skip
 
 
@@ -163,9 +188,14 @@ def _fmt(mean: float, sd: float, n: int, column: str) -> str:
 
 
 def build_table(spec: TableSpec, exps: Sequence[Experiment]) -> BuiltTable:
-    """Aggregate ``exps`` into ``spec``'s rows: seeds of the same params pooled (mean, sample sd)."""
+    """Aggregate ``exps`` (those ``spec.select`` keeps) into ``spec``'s rows: seeds of the same params
+    pooled (mean, sample sd)."""
     values = [(e, spec.extract(e)) for e in exps]
     values = [(e, v) for e, v in values if any(x is not None for x in v.values())]
+    selected = ""
+    if spec.select is not None and values:
+        kept, selected = spec.select([e for e, _ in values])
+        values = [(e, v) for e, v in values if any(e is k for k in kept)]
     if not values:
         return BuiltTable(spec, pd.DataFrame(), "", skipped=f"no experiment has the metrics of {spec.key}")
     groups: dict[tuple[tuple[str, Any], ...], list[tuple[Experiment, dict[str, float | None]]]] = {}
@@ -196,16 +226,17 @@ def build_table(spec: TableSpec, exps: Sequence[Experiment]) -> BuiltTable:
             rows.append({"row": label, "source": "paper", **{c: cells.get(c, np.nan) for c in spec.columns},
                          "n seeds": 0, "seeds": "", "experiments": "", "params": "the paper"})  # fmt: skip
     frame = pd.DataFrame(rows).set_index("row")
-    return BuiltTable(spec, frame, _markdown(spec, frame, paper_setting([e for e, _ in values])))
+    markdown = _markdown(spec, frame, paper_setting([e for e, _ in values]), selected)
+    return BuiltTable(spec, frame, markdown)
 
 
-def _markdown(spec: TableSpec, frame: pd.DataFrame, with_paper: bool) -> str:
+def _markdown(spec: TableSpec, frame: pd.DataFrame, with_paper: bool, selected: str = "") -> str:
     head = ["row", *spec.columns, "seeds", "experiments"]
     lines = [f"### {spec.title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, r in frame.iterrows():
         cells = [_fmt(float(r[c]), float(r.get(f"{c} sd", np.nan)), int(r["n seeds"]), c) for c in spec.columns]
         lines.append("| " + " | ".join([str(label), *cells, str(r["seeds"]) or "-", str(r["experiments"]) or "-"]) + " |")
-    notes = [spec.note] if spec.note else []
+    notes = [n for n in (spec.note, selected) if n]
     notes.append("the paper's rows are shown: KITTI with the paper profile" if with_paper else
                  "the paper's numbers are left out: the setting is not the paper's (KITTI, profile paper)")  # fmt: skip
     if (frame["n seeds"] > 1).any():

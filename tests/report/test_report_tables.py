@@ -107,6 +107,27 @@ def test_table_ii_reads_strict_for_07_and_loose_for_05_at_r11() -> None:
     assert list(iii.index) == ["estimated masks (learned)"]  # the row says which masks, as Table V's
 
 
+def test_oracle_masks_are_table_v_rows_and_table_v_holds_the_full_method_only() -> None:
+    exps = [e for e in from_exp_show(exp_show()) if e.name != "main"]
+    oracle = params("none", 0)
+    oracle["masks"] = {"name": "labels"}
+    metrics = {"m/detection.json": detection(70.0), "m/stereo.json": stereo(0.03)}
+    exps.append(Experiment("labelled_masks-s0", "r", oracle, metrics))
+    iv = build_table(_table("table_iv"), exps)
+    assert "labelled_masks-s0" not in " ".join(iv.frame["experiments"]) and len(iv.frame) == 4
+    assert list(iv.frame.index)[0] == "+ confidence (CG-Stereo)"  # no params appended: no other row shares it
+    assert "labelled (oracle) masks left out" in iv.markdown
+    v = build_table(_table("table_v"), exps)
+    assert list(v.frame.index) == ["estimated masks (learned)", "labelled masks (oracle)"]
+    assert v.frame.loc["labelled masks (oracle)", "AP3D@0.7 moderate"] == 70.0
+    assert v.frame.loc["estimated masks (learned)", "AP3D@0.7 moderate"] == pytest.approx(61.0)  # 60, 62
+    assert "only the full method's rows" in v.markdown
+    # a lone run of another row is still a Table V row: the selection never empties a table
+    lone = [e for e in exps if e.name == "hd3_baseline-s0"]
+    assert build_table(_table("table_v"), lone).frame.iloc[0]["experiments"] == "hd3_baseline-s0"
+    assert build_table(_table("table_iv"), [exps[-1]]).frame.iloc[0]["experiments"] == "labelled_masks-s0"
+
+
 def test_table_iv_depth_is_the_car_groups_whatever_the_first_group() -> None:
     car = stereo(0.05)
     ped = {"absrel": {"fg": 0.3}, "silog": {"fg": 0.6}, "group": "ped_cyc"}
@@ -137,8 +158,8 @@ def test_write_report_tables_figures_and_skips(tmp_path: Path) -> None:
     for name in summary["figures"]:
         assert (tmp_path / "report" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     t5 = pd.read_csv(tmp_path / "report" / "table_v.csv", index_col="row")
-    # every row has learned masks: the rows' labels add the params that set them apart
-    assert len(t5) == 4 and all(r.startswith("estimated masks (learned) (detector.use_confidence=") for r in t5.index)
+    # Table V holds the full method's runs only (main, none-s0, none-s1): one row, its three runs
+    assert list(t5.index) == ["estimated masks (learned)"] and t5.iloc[0]["experiments"] == "main none-s0 none-s1"
     text = (tmp_path / "report" / "report.md").read_text()
     assert "![pr_Car.png](pr_Car.png)" in text and "### Table II" in text
     listed = pd.read_csv(tmp_path / "report" / "experiments.csv")
