@@ -119,10 +119,18 @@ def masks_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str
     return list(exps), ""
 
 
+MASK_ROWS = {"learned": "estimated masks (learned)", "labels": "labelled masks (oracle)", "external": "external masks"}
+
+
 def masks_label(exp: Experiment) -> str:
     name = exp.param("masks.name")
-    return {"learned": "estimated masks (learned)", "labels": "labelled masks (oracle)",
-            "external": "external masks"}.get(str(name), f"masks {name}")  # fmt: skip
+    return MASK_ROWS.get(str(name), f"masks {name}")
+
+
+def method_label(exp: Experiment) -> str:
+    """Table II's row: the ablation row, and the masks where they are not the method's own (learned)."""
+    name = exp.param("masks.name")
+    return ablation_label(exp) + ("" if name in (None, "learned") else f", {masks_label(exp)}")
 
 
 @dataclass(frozen=True)
@@ -137,6 +145,7 @@ class TableSpec:
     paper: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     note: str = ""
     select: Select | None = None  # which experiments the table holds (and a note saying so); None: all
+    order: tuple[str, ...] = ()  # row labels in the paper's order (rows labelled otherwise follow)
 
 
 def _cols(extract: Extract) -> tuple[str, ...]:
@@ -144,7 +153,8 @@ def _cols(extract: Extract) -> tuple[str, ...]:
 
 
 TABLES = (
-    TableSpec("table_ii", "Table II: car AP3D / APBEV (R11), val", _cols(_table_ii), _table_ii, paper=paper.TABLE_II,
+    TableSpec("table_ii", "Table II: car AP3D / APBEV (R11), val", _cols(_table_ii), _table_ii, method_label,
+              paper.TABLE_II, order=tuple(ABLATION_ROWS.values()),
               note="0.7 IoU = strict, 0.5 IoU = loose (bev, 3d); GT moderate = valid moderate cars evaluated"),
     TableSpec("table_iii", "Table III layout: pedestrian and cyclist AP3D / APBEV (R40, 0.5 IoU), val",
               _cols(_table_iii), _table_iii, masks_label, paper.TABLE_III,
@@ -154,10 +164,10 @@ TABLES = (
               _cols(_depth_and_car_moderate), _depth_and_car_moderate, ablation_label, paper.TABLE_IV,
               note="rows from params: stereo.model.split, stereo.loss.alpha > 0 (L_pc), detector.use_confidence; "
                    "absRel / SILog over every foreground pixel with LiDAR ground truth",
-              select=ablation_experiments),
+              select=ablation_experiments, order=tuple(ABLATION_ROWS.values())),
     TableSpec("table_v", "Table V: estimated vs labelled masks, car moderate AP at 0.7 IoU (R11), val",
               _cols(_car_moderate), _car_moderate, masks_label, paper.TABLE_V, note="rows from params: masks.name",
-              select=masks_experiments),
+              select=masks_experiments, order=tuple(MASK_ROWS.values())),
 )  # fmt: skip
 
 
@@ -217,6 +227,8 @@ def build_table(spec: TableSpec, exps: Sequence[Experiment]) -> BuiltTable:
         row.update({"n seeds": len(members), "seeds": " ".join(str(e.seed) for e, _ in members),
                     "experiments": " ".join(e.name for e, _ in members), "params": params})  # fmt: skip
         rows.append(row)
+    rank = {label: i for i, label in enumerate(spec.order)}
+    rows.sort(key=lambda r: min((i for label, i in rank.items() if r["row"].startswith(label)), default=len(rank)))
     labels = [r["row"] for r in rows]
     for r in rows:
         if labels.count(r["row"]) > 1:

@@ -83,7 +83,8 @@ def _table(key: str) -> Any:
 def test_ablation_rows_pool_seeds_with_mean_and_spread() -> None:
     exps = [e for e in from_exp_show(exp_show()) if e.name != "main"]
     frame = build_table(_table("table_iv"), exps).frame
-    assert list(frame.index) == ["+ confidence (CG-Stereo)", "+ L_pc", "+ split depth", "HD3 baseline"]
+    # the paper's order, whatever the experiments' order
+    assert list(frame.index) == ["HD3 baseline", "+ split depth", "+ L_pc", "+ confidence (CG-Stereo)"]
     row = frame.loc["+ L_pc"]
     # 58 and 60 (Car strict 3d R11 moderate = base + 0): mean 59, sample sd sqrt(2)
     assert row["AP3D@0.7 moderate"] == pytest.approx(59.0) and row["AP3D@0.7 moderate sd"] == pytest.approx(math.sqrt(2))
@@ -115,7 +116,9 @@ def test_oracle_masks_are_table_v_rows_and_table_v_holds_the_full_method_only() 
     exps.append(Experiment("labelled_masks-s0", "r", oracle, metrics))
     iv = build_table(_table("table_iv"), exps)
     assert "labelled_masks-s0" not in " ".join(iv.frame["experiments"]) and len(iv.frame) == 4
-    assert list(iv.frame.index)[0] == "+ confidence (CG-Stereo)"  # no params appended: no other row shares it
+    assert list(iv.frame.index)[-1] == "+ confidence (CG-Stereo)"  # no params appended: no other row shares it
+    ii = build_table(_table("table_ii"), exps).frame  # Table II names the oracle masks in the row
+    assert list(ii.index) == [*iv.frame.index, "+ confidence (CG-Stereo), labelled masks (oracle)"]
     assert "labelled (oracle) masks left out" in iv.markdown
     v = build_table(_table("table_v"), exps)
     assert list(v.frame.index) == ["estimated masks (learned)", "labelled masks (oracle)"]
