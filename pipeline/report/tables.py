@@ -205,7 +205,8 @@ def build_table(spec: TableSpec, exps: Sequence[Experiment]) -> BuiltTable:
     selected = ""
     if spec.select is not None and values:
         kept, selected = spec.select([e for e, _ in values])
-        values = [(e, v) for e, v in values if any(e is k for k in kept)]
+        kept_ids = {id(k) for k in kept}
+        values = [(e, v) for e, v in values if id(e) in kept_ids]
     if not values:
         return BuiltTable(spec, pd.DataFrame(), "", skipped=f"no experiment has the metrics of {spec.key}")
     groups: dict[tuple[tuple[str, Any], ...], list[tuple[Experiment, dict[str, float | None]]]] = {}

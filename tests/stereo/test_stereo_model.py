@@ -49,9 +49,8 @@ def _split_and_single() -> tuple[HD3Stereo, HD3Stereo]:
 def _assert_same_outputs(a: dict, b: dict) -> None:  # type: ignore[type-arg]
     # disparity (px, up to ~100 here), confidence and log densities: float32 rounding of the blend, grown
     # over the levels, reaches 8e-5 px (disparity, AVX-512) and 2e-4 on some CPUs; the other decoder's
-    # output differs by more than 1e-3
+    # output differs by more than 1e-3 (test_all_fg_or_all_bg_mask_equals_that_decoder_alone checks that)
     torch.testing.assert_close(a["disparity"], b["disparity"], atol=1e-4, rtol=1e-4)
-    # (test_all_fg_or_all_bg_mask_equals_that_decoder_alone checks that)
     torch.testing.assert_close(a["confidence"], b["confidence"], atol=1e-4, rtol=1e-4)
     for la, lb in zip(a["log_density"], b["log_density"], strict=True):
         torch.testing.assert_close(la, lb, atol=1e-3, rtol=1e-3)
