@@ -151,7 +151,7 @@ stereo:
     fuse_embeddings: false
   loss:
     lambda_fg: 0.7
-    alpha: 0.1
+    alpha: 0.01
     level_weights:
     - 1.0
     - 1.0
