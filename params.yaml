@@ -127,7 +127,7 @@ profile:
       batch_size: 4
       lr: 0.002
     rcnn:
-      epochs: 7
+      epochs: 14
       batch_size: 4
       lr: 0.002
     checkpoint_every: 50
@@ -135,7 +135,7 @@ profile:
     num_workers: 0
     nproc: 1
     device: cpu
-    threads: 1
+    threads: 0
 stereo:
   name: hd3_split
   model:

@@ -67,7 +67,7 @@ detector:                   # PointRCNN sizes and schedules (structure and const
     batch_size: 4
     lr: 2.0e-3              # one-cycle maximum (published 0.002)
   rcnn:                     # 2.0 s per step of 4 frames (RPN forward included) beside 2-3 other jobs
-    epochs: 7
+    epochs: 14              # 700 steps: twice 7 epochs doubled AP3D@0.5 on the stereo clouds (README)
     batch_size: 4
     lr: 2.0e-3
   checkpoint_every: 50      # steps
@@ -75,5 +75,6 @@ detector:                   # PointRCNN sizes and schedules (structure and const
   num_workers: 0
   nproc: 1
   device: cpu
-  threads: 1                # torch threads (0: every core, 1.3x faster steps on 2 idle cores; but beside another
-                            # job, 2 contending threads made every step about 4x slower)
+  threads: 0                # torch threads (0: every core, or OMP_NUM_THREADS where set): 1.3x faster steps on 2
+                            # idle cores than 1 thread; beside another job, 2 contending threads made every step
+                            # about 4x slower, so run side-by-side experiments with OMP_NUM_THREADS=1 (README)
