@@ -127,13 +127,13 @@ profile:
       batch_size: 4
       lr: 0.002
     rcnn:
-      epochs: 14
+      epochs: 21
       batch_size: 4
       lr: 0.002
     checkpoint_every: 50
     log_every: 5
     num_workers: 0
-    nproc: 1
+    nproc: 2
     device: cpu
     threads: 0
 stereo:

@@ -61,20 +61,20 @@ detector:                   # PointRCNN sizes and schedules (structure and const
   rcnn_nsample: 16          # (published 64; OpenPCDet 16)
   rois_per_frame: 32        # RCNN training RoIs per frame (published 64)
   gt_sample_range: [10, 15] # GT-sampling: randint(lo, hi) extra objects per frame (published 10..14)
-  rpn:                      # 0.84 s per step of 4 frames incl. augmentation on 2 idle cores (1 thread)
+  rpn:                      # 0.38 s per step of 4 frames incl. augmentation on 2 idle cores (nproc 2)
     epochs: 16              # 800 steps: fitting 8 frames showed 450 too few (benchmarks/diag_detector_fit.py);
                             # 1200 (and RCNN 400) gained nothing on the LiDAR upper bound (README)
     batch_size: 4
     lr: 2.0e-3              # one-cycle maximum (published 0.002)
-  rcnn:                     # 2.0 s per step of 4 frames (RPN forward included) beside 2-3 other jobs
-    epochs: 14              # 700 steps: twice 7 epochs doubled AP3D@0.5 on the stereo clouds (README)
+  rcnn:                     # 0.54 s per step of 4 frames (RPN forward included) on 2 idle cores (nproc 2)
+    epochs: 21              # 1050 steps: 3x 7 epochs met the LiDAR upper bound's targets (README)
     batch_size: 4
     lr: 2.0e-3
   checkpoint_every: 50      # steps
   log_every: 5
   num_workers: 0
-  nproc: 1
+  nproc: 2                  # DDP over 2 processes of one thread each (the global batch of 4 split in 2): on
+                            # 2 idle cores, steps 1.4x faster than one process on 2 threads (README)
   device: cpu
-  threads: 0                # torch threads (0: every core, or OMP_NUM_THREADS where set): 1.3x faster steps on 2
-                            # idle cores than 1 thread; beside another job, 2 contending threads made every step
-                            # about 4x slower, so run side-by-side experiments with OMP_NUM_THREADS=1 (README)
+  threads: 0                # torch threads per process (0: OMP_NUM_THREADS where set, else every core; the
+                            # launcher of nproc > 1 sets it to cores / nproc unless set)
