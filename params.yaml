@@ -127,7 +127,7 @@ profile:
       batch_size: 4
       lr: 0.002
     rcnn:
-      epochs: 21
+      epochs: 28
       batch_size: 4
       lr: 0.002
     checkpoint_every: 50

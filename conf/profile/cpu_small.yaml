@@ -67,7 +67,7 @@ detector:                   # PointRCNN sizes and schedules (structure and const
     batch_size: 4
     lr: 2.0e-3              # one-cycle maximum (published 0.002)
   rcnn:                     # 0.54 s per step of 4 frames (RPN forward included) on 2 idle cores (nproc 2)
-    epochs: 21              # 1050 steps: 3x 7 epochs met the LiDAR upper bound's targets (README)
+    epochs: 28              # 1400 steps: 14 -> 28 raised the LiDAR upper bound's AP3D@0.7 from 27 to 59 (README)
     batch_size: 4
     lr: 2.0e-3
   checkpoint_every: 50      # steps
