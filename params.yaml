@@ -102,9 +102,6 @@ profile:
     num_workers: 0
     val_frames: 12
     device: cpu
-    ema_decay: 0.99
-    warmup_steps: 0
-    lr_schedule: step
   detector:
     num_points: 4096
     width: 0.5

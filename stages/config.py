@@ -110,9 +110,6 @@ class SegTrainConfig:
     num_workers: int
     val_frames: int
     device: str
-    ema_decay: float | None = None  # moving average of the weights, the saved model (None: the last weights)
-    warmup_steps: int = 0  # linear LR warm-up (steps); with lr_schedule "cosine" a per-step schedule
-    lr_schedule: str = "step"  # "step": x gamma at epoch milestones | "cosine": to 0 over the run
 
 
 @dataclass(frozen=True)

@@ -64,8 +64,7 @@ def main(argv: list[str] | None = None) -> None:
     model = SegNet(config)
     schedule = TrainSchedule(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr, milestones=tuple(cfg.milestones),
                              gamma=cfg.gamma, checkpoint_every=cfg.checkpoint_every, log_every=cfg.log_every,
-                             num_workers=cfg.num_workers, seed=seed, drop_last=True, ema_decay=cfg.ema_decay,
-                             warmup_steps=cfg.warmup_steps, lr_schedule=cfg.lr_schedule)  # fmt: skip
+                             num_workers=cfg.num_workers, seed=seed, drop_last=True)  # fmt: skip
 
     counts = class_pixel_counts(train_set)
     weights = class_weights(counts, cfg.fg_weight, cfg.class_balance, cfg.class_weight_cap)

@@ -51,9 +51,6 @@ seg:                        # the segmentation network of masks=learned (stage t
   num_workers: 0
   val_frames: 12
   device: cpu
-  ema_decay: 0.99           # save a moving average of the weights: val car IoU 0.65 against 0.62 from the last weights
-  warmup_steps: 0
-  lr_schedule: step         # (cosine with the average: car IoU 0.64, but pedestrians and cyclists lost, IoU 0.06)
 detector:                   # PointRCNN sizes and schedules (structure and constants in conf/detector)
   num_points: 4096          # input points per frame (published 16384)
   width: 0.5                # MLP width multiplier (1.0 = published)

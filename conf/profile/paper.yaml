@@ -46,9 +46,6 @@ seg:
   num_workers: 8
   val_frames: 200
   device: cuda
-  ema_decay: null           # the last weights
-  warmup_steps: 0
-  lr_schedule: step
 detector:                   # the published PointRCNN (tools/cfgs/default.yaml; paper Sec. IV: RCNN 50 epochs)
   num_points: 16384
   width: 1.0

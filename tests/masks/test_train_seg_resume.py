@@ -107,21 +107,3 @@ def test_killed_and_resumed_train_seg_equals_uninterrupted_run(world: dict[str, 
     assert a.keys() == b.keys()
     for name in a:
         assert torch.equal(a[name], b[name]), f"{name} differs after resume"
-
-
-def test_seg_schedule_knobs_reach_the_training(world: dict[str, Any], tmp_path: Path) -> None:
-    """profile.seg's ema_decay / lr_schedule / warmup_steps are read: the cosine run ends at LR 0 and saves the
-    weight average, which differs from the last weights of the same run without the average."""
-    seg = world["profile"]["seg"]
-    runs = {}
-    for name, extra in (("plain", {"lr_schedule": "cosine", "warmup_steps": 1}),
-                        ("ema", {"lr_schedule": "cosine", "warmup_steps": 1, "ema_decay": 0.5})):  # fmt: skip
-        params = {**world, "profile": {**world["profile"], "seg": {**seg, **extra}}}
-        rc, out = _train(params, tmp_path / name)
-        assert rc == 0, out[-3000:]
-        runs[name] = load_seg_model(tmp_path / name / "seg.pt")
-    for _, meta in runs.values():
-        assert meta["steps"] == 4
-        assert meta["history"][-1]["lr"] == pytest.approx(0.0, abs=1e-12)
-    plain, ema = runs["plain"][0].state_dict(), runs["ema"][0].state_dict()
-    assert any(not torch.equal(plain[k], ema[k]) for k in plain if plain[k].is_floating_point())
