@@ -453,6 +453,8 @@ stages:
         - pipeline/clouds/build.py
         - pipeline/clouds/kernels.py
         - pipeline/clouds/metrics.py
+        - pipeline/detector/__init__.py
+        - pipeline/detector/config.py
         - pipeline/eval/__init__.py
         - pipeline/eval/kitti.py
         - pipeline/eval/kitti_match.py
@@ -502,6 +504,8 @@ stages:
       - pipeline/clouds/build.py
       - pipeline/clouds/kernels.py
       - pipeline/clouds/metrics.py
+      - pipeline/detector/__init__.py
+      - pipeline/detector/config.py
       - pipeline/eval/__init__.py
       - pipeline/eval/kitti.py
       - pipeline/eval/kitti_match.py

@@ -8,7 +8,10 @@ Per frame:
    ``max_depth`` give no point. LiDAR (``source="lidar"``): the frame's scan in the rect frame, kept
    where it projects into the left image with positive depth, fourth channel 1 or the reflectance.
 2. Points outside PointRCNN's area scope (x [-40, 40], y [-1, 3], z [0, 70.4] m by default) are dropped.
-3. Foreground: points of pixels whose test-time mask instance has one of the group's classes.
+3. Foreground: points of pixels whose test-time mask instance has one of the group's classes or a type
+   the detector trains as one of them (Van as Car, Person_sitting as Pedestrian: PointRCNN's
+   INCLUDE_SIMILAR_TYPE, :data:`pipeline.detector.config.SIMILAR_TYPE`), so a van's boxes train on its
+   points, and a car the masks call a van keeps its points.
 4. Ground plane, as 3DOP does for stereo: RANSAC on the points of the road region -- the ``road`` map
    when the masks store has one (external Cityscapes label maps), otherwise the background pixels
    below the horizon of the nominal plane (camera ``camera_height`` m above a level road) -- limited to
@@ -33,6 +36,7 @@ import numpy as np
 
 from pipeline.clouds import kernels
 from pipeline.clouds.metrics import frame_measurements
+from pipeline.detector.config import SIMILAR_TYPE
 from pipeline.framewise import map_frames
 from pipeline.geometry.frames import rect_to_image, stereo_baseline
 from pipeline.geometry.planes import nominal_plane, plane_angle_deg, ransac_plane
@@ -117,6 +121,12 @@ def region_mask(instance: np.ndarray, road: np.ndarray | None, P2: np.ndarray, p
     return region
 
 
+def foreground_classes(classes: list[str] | tuple[str, ...]) -> list[str]:
+    """The mask classes whose points are a group's foreground: ``classes`` and the types trained as one of
+    them (:data:`SIMILAR_TYPE`), e.g. ``["Car"]`` -> ``["Car", "Van"]``."""
+    return [*classes, *[t for t, c in SIMILAR_TYPE.items() if c in classes and t not in classes]]
+
+
 def instance_lookup(types: np.ndarray, store_classes: list[str], classes: list[str]) -> np.ndarray:
     """(K + 1,) bool: True for the instance ids (1..K, 0 = background) whose class is one of ``classes``."""
     wanted = np.array([store_classes[int(t)] in classes for t in types], dtype=bool)
@@ -194,8 +204,9 @@ def lidar_cloud(lidar: np.ndarray, fg: np.ndarray, region: np.ndarray, P2: np.nd
 def group_foreground(
     instance: np.ndarray, types: np.ndarray, store_classes: list[str], classes: list[str]
 ) -> np.ndarray:
-    """(H, W) bool: pixels of instances whose class (``store_classes[type]``) is one of ``classes``."""
-    return instance_lookup(types, store_classes, classes)[instance]
+    """(H, W) bool: pixels of instances whose class (``store_classes[type]``) is a foreground class of the
+    group of ``classes`` (:func:`foreground_classes`)."""
+    return instance_lookup(types, store_classes, foreground_classes(classes))[instance]
 
 
 @dataclass(frozen=True)
@@ -227,7 +238,7 @@ def _frame(job: _Job, split: str, index: int) -> dict[str, Any]:
     calib = Calibration.from_array(fr.frame("calib", index))
     instance = ms.map("instance", index)
     types = ms.ragged("instances", index, "type")
-    lookup = instance_lookup(types, list(mstore.attrs["classes"]), list(job.classes))  # type: ignore[arg-type]
+    lookup = instance_lookup(types, list(mstore.attrs["classes"]), foreground_classes(job.classes))  # type: ignore[arg-type]
     road = ms.map("road", index) if ms.has("road") else None
     seed = job.seed * 1_000_003 + index
     no_disparity = False
@@ -253,7 +264,8 @@ def _frame(job: _Job, split: str, index: int) -> dict[str, Any]:
         labels = columns_to_labels(fr.ragged("labels", index, "values"), fr.ragged("labels", index, "type"))
         gt_plane = fr.frame("plane", index) if fr.has("plane") else None
         result["_measure"] = frame_measurements(cloud.values, cloud.kind, cloud.plane, cloud.fallback, labels,
-                                                list(job.classes), gt_plane, job.height_scale)  # fmt: skip
+                                                list(job.classes), gt_plane, job.height_scale,
+                                                fg_classes=foreground_classes(job.classes))  # fmt: skip
     return result
 
 
@@ -327,7 +339,8 @@ def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, 
             st["measure"].append({k: v.item() if isinstance(v, np.generic) else v for k, v in r["_measure"].items()})
 
     map_frames(partial(_frame_at, job, offsets), out, CLOUDS, "clouds", ids, workers=workers, shard_bytes=shard_bytes,
-               attrs={"classes": list(classes), "source": source, "masks": str(masks),
+               attrs={"classes": list(classes), "foreground_classes": foreground_classes(classes), "source": source,
+                      "masks": str(masks),
                       "lidar_channel": lidar_channel if source == "lidar" else None,
                       "params": {k: list(v) if isinstance(v, tuple) else v for k, v in params.__dict__.items()},
                       **(attrs or {})},

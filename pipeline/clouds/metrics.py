@@ -42,13 +42,18 @@ def moderate(labels: Labels, height_scale: float = 1.0) -> np.ndarray:
 
 def frame_measurements(values: np.ndarray, kind: np.ndarray, plane: np.ndarray, fallback: bool, labels: Labels,
                        classes: list[str], gt_plane: np.ndarray | None, height_scale: float = 1.0,
-                       margin: float = BOX_MARGIN, min_points: int = MIN_POINTS) -> dict[str, Any]:  # fmt: skip
-    """One frame's counts for :func:`summarize` (``values`` (M, 4+) rect m, ``kind`` (M,) 0 fg / 1 ground)."""
+                       margin: float = BOX_MARGIN, min_points: int = MIN_POINTS,
+                       fg_classes: list[str] | None = None) -> dict[str, Any]:  # fmt: skip
+    """One frame's counts for :func:`summarize` (``values`` (M, 4+) rect m, ``kind`` (M,) 0 fg / 1 ground).
+
+    Moderate boxes are those of ``classes``; a foreground point is in a box of ``fg_classes`` (default
+    ``classes``; the clouds' foreground classes, Van beside Car)."""
     ours = np.isin(labels.type, classes)
     boxes = labels.boxes()[ours]
+    fg_boxes = labels.boxes()[np.isin(labels.type, fg_classes if fg_classes is not None else classes)]
     fg = values[kind == 0, :3]
-    if len(fg) and len(boxes):
-        fg_in = int(points_in_boxes(fg, enlarge_boxes(boxes, margin)).any(axis=1).sum())
+    if len(fg) and len(fg_boxes):
+        fg_in = int(points_in_boxes(fg, enlarge_boxes(fg_boxes, margin)).any(axis=1).sum())
     else:
         fg_in = 0
     mod = moderate(labels.select(np.flatnonzero(ours)), height_scale) if len(boxes) else np.zeros(0, bool)

@@ -8,7 +8,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pipeline.clouds.build import CloudParams, build_clouds, lidar_cloud, region_mask, stereo_cloud
+from pipeline.clouds.build import (
+    CloudParams,
+    build_clouds,
+    foreground_classes,
+    group_foreground,
+    lidar_cloud,
+    region_mask,
+    stereo_cloud,
+)
 from pipeline.clouds.metrics import enlarge_boxes, frame_measurements, moderate
 from pipeline.geometry.frames import stereo_baseline
 from pipeline.geometry.planes import nominal_plane, plane_angle_deg, plane_distance, plane_height_error
@@ -119,6 +127,10 @@ def test_frame_measurements_by_hand(world: World) -> None:
     assert m["angle_deg"] == pytest.approx(0.0) and m["height_m"] == pytest.approx(0.0)
     m = frame_measurements(values, np.zeros(3, np.uint8), world.plane, False, world.labels, ["Pedestrian"], None)
     assert m["fg_in_box"] == 0 and m["moderate_boxes"] == 0 and "angle_deg" not in m
+    van = replace(world.labels, type=["Van"])  # a van's points are the car group's foreground, not its boxes
+    m = frame_measurements(values, np.zeros(3, np.uint8), world.plane, False, van, ["Car"], None, 0.5,
+                           fg_classes=["Car", "Van"])  # fmt: skip
+    assert m["fg_in_box"] == 2 and m["moderate_boxes"] == 0
 
 
 def test_store_and_measurements(stores: Stores) -> None:
@@ -142,6 +154,37 @@ def test_store_and_measurements(stores: Stores) -> None:
     ped = build_clouds(stores.frames, stores.masks, out, ["Pedestrian"], PARAMS, disparity=stores.disparity,
                        progress=False)  # fmt: skip
     assert ped["val"]["mean_points"]["foreground"] == 0 and ped["val"]["mean_points"]["ground"] > 0
+
+
+def test_foreground_classes_include_the_types_trained_as_the_group() -> None:
+    assert foreground_classes(["Car"]) == ["Car", "Van"]
+    assert foreground_classes(["Pedestrian", "Cyclist"]) == ["Pedestrian", "Cyclist", "Person_sitting"]
+    assert foreground_classes(["Cyclist"]) == ["Cyclist"]
+    store_classes = ["Car", "Van", "Truck"]
+    instance = np.array([[0, 1, 2, 3]], np.uint16)
+    types = np.array([0, 1, 2], np.uint8)  # instance 1 a Car, 2 a Van, 3 a Truck
+    assert group_foreground(instance, types, store_classes, ["Car"]).tolist() == [[False, True, True, False]]
+
+
+@pytest.mark.parametrize(("mask_type", "foreground"), [("Van", True), ("Truck", False)])
+def test_a_van_mask_is_car_foreground(stores: Stores, tmp_path, mask_type: str, foreground: bool) -> None:
+    """The detector trains vans as cars: the car group's clouds keep a van's points (a truck's go)."""
+    from pipeline.kitti.labels import CLASSES
+    from pipeline.store import MASKS, StoreWriter
+
+    masks = tmp_path / f"masks_{mask_type}.zarr"
+    src = StoreReader(stores.masks, MASKS)
+    with StoreWriter(masks, MASKS, producer="test", attrs={"classes": list(CLASSES)}) as ms:
+        for split, frames in stores.ids.items():
+            mw = ms.split(split, frames, map_shape=(H, W))
+            for i in range(len(frames)):
+                mw.write(i, instance=src.split(split).map("instance", i),
+                         instances={"type": np.array([CLASSES.index(mask_type)], np.uint8),
+                                    "label_index": np.zeros(1, np.int32), "score": np.ones(1, np.float32)})  # fmt: skip
+    out = tmp_path / "clouds.zarr"
+    summary = build_clouds(stores.frames, masks, out, ["Car"], PARAMS, disparity=stores.disparity, progress=False)
+    assert (summary["val"]["mean_points"]["foreground"] > 0) is foreground
+    assert StoreReader(out, CLOUDS).attrs["foreground_classes"] == ["Car", "Van"]
 
 
 def test_lidar_store(stores: Stores) -> None:
