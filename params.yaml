@@ -58,7 +58,7 @@ profile:
     - 1
     - 1
     decoder_channels: 128
-    epochs: 45
+    epochs: 30
     batch_size: 4
     lr: 0.0005
     milestones: []
@@ -73,7 +73,7 @@ profile:
     level_diagnostic_frames: 4
     first_level: 1
     levels: 4
-    shared_epochs: 22
+    shared_epochs: 15
     ema_decay: 0.99
     checkpoint_every: 50
     log_every: 5

@@ -11,7 +11,7 @@ stereo:
   # at 1/2 resolution the stride-64 level is 3 rows high and learns nothing, so decoding starts at
   # stride 32 and ends at stride 4 (4 levels, 0.57 s per step instead of 1.06 s), and the time saved
   # buys steps; cosine decay after a warm-up, clipping and a weight average replace the step LR.
-  epochs: 45                # 2250 steps: 30 -> 45 lowered car EPE 2.77 -> 2.25 px, 60 only to 2.13 (README, "Stereo")
+  epochs: 30                # 1500 steps
   batch_size: 4
   lr: 5.0e-4
   milestones: []            # (lr_schedule step only)
@@ -24,7 +24,7 @@ stereo:
   level_diagnostic_frames: 4  # val frames of the per-level EPE diagnostic in the training log
   first_level: 1            # coarse pyramid levels not decoded (0: from stride 64 as published; 1: from 32)
   levels: 4                 # pyramid levels decoded from first_level on (null: down to the finest)
-  shared_epochs: 22         # of epochs: the first 22 train one decoder, which then starts both split decoders
+  shared_epochs: 15         # of epochs: the first 15 train one decoder, which then starts both split decoders
                             # (the paper starts both from one pretrained HD3); measured: README, "Stereo"
   ema_decay: 0.99           # validate and keep a moving average of the weights
   checkpoint_every: 50      # steps
