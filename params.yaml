@@ -74,6 +74,8 @@ profile:
     first_level: 1
     levels: 4
     shared_epochs: 15
+    upsample: bilinear
+    upsample_loss: 0.0
     ema_decay: 0.99
     checkpoint_every: 50
     log_every: 5

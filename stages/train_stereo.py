@@ -86,11 +86,13 @@ def net_config(stereo: StereoConfig, train: StereoTrainConfig) -> StereoNetConfi
         tree_levels=tuple(train.tree_levels), decoder_channels=train.decoder_channels,
         confidence=stereo.model.confidence,  # type: ignore[arg-type]
         fuse_embeddings=stereo.model.fuse_embeddings, first_level=train.first_level,
+        upsample=train.upsample,  # type: ignore[arg-type]
     )  # fmt: skip
 
 
-def make_loss(stereo: StereoConfig, levels: slice = slice(None)) -> Any:
-    """The training loss; ``levels`` (:func:`decoded_levels`) picks the level weights of the decoded levels."""
+def make_loss(stereo: StereoConfig, levels: slice = slice(None), upsample_weight: float = 0.0) -> Any:
+    """The training loss; ``levels`` (:func:`decoded_levels`) picks the level weights of the decoded levels,
+    ``upsample_weight`` weighs the full-resolution term L_up (``profile.stereo.upsample_loss``)."""
     loss_cfg = stereo.loss
     level_weights = list(loss_cfg.level_weights[levels])
 
@@ -104,7 +106,7 @@ def make_loss(stereo: StereoConfig, levels: slice = slice(None)) -> Any:
                            focal_u=batch["focal_u"], baseline=batch["baseline"], P2=batch["P2"],
                            level_weights=level_weights, pc_beta=loss_cfg.pc_beta,
                            decomposition=loss_cfg.decomposition,  # type: ignore[arg-type]
-                           fg_depth_weight=loss_cfg.fg_depth_weight)  # fmt: skip
+                           fg_depth_weight=loss_cfg.fg_depth_weight, upsample_weight=upsample_weight)  # fmt: skip
 
     return loss_fn
 
@@ -219,6 +221,9 @@ def train(group: str, params: dict[str, Any]) -> None:
     tcfg = profile.stereo
     seed_everything(seed)
     config = net_config(stereo, tcfg)
+    if config.upsample == "convex" and tcfg.upsample_loss <= 0:
+        raise ParamsError("params key 'profile.stereo.upsample_loss' must be > 0 with profile.stereo.upsample "
+                          "convex (nothing else trains the upsampler)")  # fmt: skip
     shared_epochs, split_epochs = phase_epochs(config, tcfg)
     # with shared epochs, phase 1 trains this single-decoder model and phase 2 the split one from it
     model = HD3Stereo(replace(config, split=False) if shared_epochs else config)
@@ -236,7 +241,7 @@ def train(group: str, params: dict[str, Any]) -> None:
                "train_frames": StoreReader(paths.frames, FRAMES).split("train").frame_ids}  # fmt: skip
     main = is_main_process()
     steps_per_epoch = len(train_set) // tcfg.batch_size
-    loss_fn = make_loss(stereo, decoded_levels(tcfg))
+    loss_fn = make_loss(stereo, decoded_levels(tcfg), tcfg.upsample_loss)
     log_dir = Path(paths.logs_dir) / f"stereo_{group}"
 
     def run_phase(net: HD3Stereo, epochs: int, phase: str, phase_seed: int, ckpt: Path, offset: tuple[int, int],

@@ -21,6 +21,8 @@ stereo:
   first_level: 0            # coarse pyramid levels not decoded (0: from stride 64 as published; 1: from 32)
   levels: null               # pyramid levels decoded from first_level on (null: down to the finest)
   shared_epochs: 0          # of epochs, first with one decoder that then starts both split ones (the paper pretrains on FlyingThings3D instead)
+  upsample: bilinear        # finest level -> full resolution: bilinear (published) | convex (learned)
+  upsample_loss: 0.0        # full-resolution smooth L1 weight (trains a convex upsampler; 0: off, as published)
   ema_decay: null
   checkpoint_every: 500
   log_every: 20
