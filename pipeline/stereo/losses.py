@@ -16,7 +16,9 @@ with per-level weights. L_pc: smooth L1 between foreground points back-projected
 full-resolution disparity and the GT points, rect camera frame, metres. L_up (weight ``upsample_weight``,
 0 = off, as published): smooth L1 (px) of the full-resolution disparity on valid GT pixels, foreground
 and background means weighted as L_fg and L_bg; it trains a learned upsampler
-(:class:`~pipeline.stereo.model.ConvexUpsampler`), whose full-resolution output no KL term sees.
+(:class:`~pipeline.stereo.model.ConvexUpsampler`), whose full-resolution output no KL term sees, on
+``outputs["upsampler_disparity"]`` (the finest level detached: with the gradient of a pixel loss on
+every level, the coarse levels' val EPE was four times the bilinear run's after 550 steps); without one, on the disparity itself.
 
 Shape glossary: B batch, H x W full resolution, h x w a level, K bins.
 """
@@ -219,7 +221,7 @@ def stereo_loss(outputs: dict[str, Any], gt_disp: torch.Tensor, fg_mask: torch.T
     up = disparity.sum() * 0.0
     if upsample_weight > 0:
         ok = (gt > 0).to(disparity.dtype)
-        err = F.smooth_l1_loss(disparity, gt, beta=1.0, reduction="none")
+        err = F.smooth_l1_loss(outputs.get("upsampler_disparity", disparity), gt, beta=1.0, reduction="none")
         up = lambda_fg * _weighted_mean(err, fg * ok) + (1.0 - lambda_fg) * _weighted_mean(err, (1.0 - fg) * ok)
     out.update(fg=loss_fg, bg=loss_bg, pc=pc, up=up,
                total=lambda_fg * loss_fg + (1.0 - lambda_fg) * loss_bg + alpha * pc + upsample_weight * up)

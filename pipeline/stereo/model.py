@@ -226,6 +226,8 @@ class HD3Stereo(nn.Module):
     * ``prior_levels`` list of (B, 1, h_l, w_l) upsampled coarser disparity that level l refined, in
       level-l pixels (zeros at level 0); ``strides`` the level strides;
     * ``fg_levels`` list of (B, 1, h_l, w_l) foreground fractions used for fusion (empty unless split).
+    * ``upsampler_disparity`` (convex upsampling only) (B, 1, H, W) px: ``disparity`` computed from the
+      detached finest level, whose gradient reaches the upsampler (and the features it reads) only.
     """
 
     def __init__(self, config: StereoNetConfig | None = None) -> None:
@@ -346,6 +348,9 @@ class HD3Stereo(nn.Module):
             weights = self.upsampler(feats[cfg.num_levels - 1][:b], guide, disp)
             up = convex_upsample(disp, weights)
             out["confidence"] = convex_upsample(conf, weights)  # each pixel's confidence from its sources
+            # the same pixels from the detached cells: what L_up trains the upsampler on, so that the
+            # full-resolution loss leaves the densities to the KL terms
+            out["upsampler_disparity"] = convex_upsample(disp.detach(), weights) * cfg.output_stride
         out["disparity"] = up * cfg.output_stride
         return out
 
