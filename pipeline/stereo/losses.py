@@ -17,8 +17,9 @@ full-resolution disparity and the GT points, rect camera frame, metres. L_up (we
 0 = off, as published): smooth L1 (px) of the full-resolution disparity on valid GT pixels, foreground
 and background means weighted as L_fg and L_bg; it trains a learned upsampler
 (:class:`~pipeline.stereo.model.ConvexUpsampler`), whose full-resolution output no KL term sees, on
-``outputs["upsampler_disparity"]`` (the finest level detached: with the gradient of a pixel loss on
-every level, the coarse levels' val EPE was four times the bilinear run's after 550 steps); without one, on the disparity itself.
+``outputs["upsampler_disparity"]`` (the finest level and the features detached: with the gradient of a
+pixel loss on every level, the coarse levels' val EPE was four times the bilinear run's after 550
+steps, and through the features alone the finest level's doubled); without one, on the disparity itself.
 
 Shape glossary: B batch, H x W full resolution, h x w a level, K bins.
 """

@@ -227,7 +227,7 @@ class HD3Stereo(nn.Module):
       level-l pixels (zeros at level 0); ``strides`` the level strides;
     * ``fg_levels`` list of (B, 1, h_l, w_l) foreground fractions used for fusion (empty unless split).
     * ``upsampler_disparity`` (convex upsampling only) (B, 1, H, W) px: ``disparity`` computed from the
-      detached finest level, whose gradient reaches the upsampler (and the features it reads) only.
+      detached finest level, whose gradient reaches the upsampler only (its features are detached too).
     """
 
     def __init__(self, config: StereoNetConfig | None = None) -> None:
@@ -345,7 +345,9 @@ class HD3Stereo(nn.Module):
             out["confidence"] = F.interpolate(conf, size=full, mode="nearest")  # as HD3's confidence view
         else:
             guide = left if fg is None else torch.cat([left, fg], 1)
-            weights = self.upsampler(feats[cfg.num_levels - 1][:b], guide, disp)
+            # detached features too: with L_up's gradient in the shared finest features, that level's
+            # val EPE doubled in a measured run (the upsampler is a head; the matching stays HD3's)
+            weights = self.upsampler(feats[cfg.num_levels - 1][:b].detach(), guide, disp)
             up = convex_upsample(disp, weights)
             out["confidence"] = convex_upsample(conf, weights)  # each pixel's confidence from its sources
             # the same pixels from the detached cells: what L_up trains the upsampler on, so that the

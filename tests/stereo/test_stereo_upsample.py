@@ -65,9 +65,9 @@ def test_convex_model_outputs_and_gradients(split: bool) -> None:
     assert model.upsampler is not None
     grads = [p.grad for p in model.upsampler.parameters()]
     assert all(g is not None and float(g.abs().sum()) > 0 for g in grads)
-    # L_up trains the upsampler and the features it reads, never the densities (the KL terms do)
+    # L_up trains the upsampler alone, neither the densities nor the features (the KL terms do)
     assert all(p.grad is None or not p.grad.any() for p in model.decoders.parameters())
-    assert any(p.grad is not None and p.grad.any() for p in model.backbone.parameters())
+    assert all(p.grad is None or not p.grad.any() for p in model.backbone.parameters())
     model.zero_grad()
     loss["total"].backward()
     assert all(p.grad is not None for p in model.decoders[0].parameters())
