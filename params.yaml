@@ -75,7 +75,7 @@ profile:
     levels: 4
     shared_epochs: 15
     upsample: bilinear
-    upsample_loss: 0.0
+    upsample_epochs: 0
     ema_decay: 0.99
     checkpoint_every: 50
     log_every: 5

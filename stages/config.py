@@ -88,7 +88,7 @@ class StereoTrainConfig:
     shared_epochs: int = 0  # of epochs: first trained with one decoder, which then starts both split
     # decoders (the paper starts both from one pretrained HD3); 0: split from the start
     upsample: str = "bilinear"  # finest level to full resolution: "bilinear" (published) | "convex" (learned)
-    upsample_loss: float = 0.0  # weight of the full-resolution smooth L1 (L_up; 0: off, as published)
+    upsample_epochs: int = 0  # convex: epochs that then train the upsampler alone on the frozen network
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ stereo:
   levels: null               # pyramid levels decoded from first_level on (null: down to the finest)
   shared_epochs: 0          # of epochs, first with one decoder that then starts both split ones (the paper pretrains on FlyingThings3D instead)
   upsample: bilinear        # finest level -> full resolution: bilinear (published) | convex (learned)
-  upsample_loss: 0.0        # full-resolution smooth L1 weight (trains a convex upsampler; 0: off, as published)
+  upsample_epochs: 0        # convex: epochs that then train the upsampler alone on the frozen network
   ema_decay: null
   checkpoint_every: 500
   log_every: 20

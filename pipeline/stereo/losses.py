@@ -13,13 +13,10 @@ into its two neighbouring bins (:func:`~pipeline.stereo.density.residual_to_dens
 L_fg / L_bg: per level, the KL divergence KL(target || predicted) summed over bins, averaged over
 valid pixels weighted by the foreground fraction m_l (resp. 1 - m_l) of the pixel, then combined
 with per-level weights. L_pc: smooth L1 between foreground points back-projected from the predicted
-full-resolution disparity and the GT points, rect camera frame, metres. L_up (weight ``upsample_weight``,
-0 = off, as published): smooth L1 (px) of the full-resolution disparity on valid GT pixels, foreground
-and background means weighted as L_fg and L_bg; it trains a learned upsampler
-(:class:`~pipeline.stereo.model.ConvexUpsampler`), whose full-resolution output no KL term sees, on
-``outputs["upsampler_disparity"]`` (the finest level and the features detached: with the gradient of a
-pixel loss on every level, the coarse levels' val EPE was four times the bilinear run's after 550
-steps, and through the features alone the finest level's doubled); without one, on the disparity itself.
+full-resolution disparity and the GT points, rect camera frame, metres.
+:func:`upsample_loss` (L_up), not part of the paper's loss, trains a convex upsampler
+(:class:`~pipeline.stereo.model.ConvexUpsampler`) on the frozen network: smooth L1 (px) of the
+full-resolution disparity on valid GT pixels, foreground and background means weighted as L_fg and L_bg.
 
 Shape glossary: B batch, H x W full resolution, h x w a level, K bins.
 """
@@ -164,8 +161,8 @@ def stereo_loss(outputs: dict[str, Any], gt_disp: torch.Tensor, fg_mask: torch.T
                 lambda_fg: float, alpha: float, focal_u: Any = None, baseline: Any = None, P2: Any = None,
                 level_weights: Sequence[float] | None = None, valid: torch.Tensor | None = None,
                 gt_depth: torch.Tensor | None = None, decomposition: Decomposition = "predicted",
-                pc_beta: float = 1.0, min_disparity: float = 1.0, fg_depth_weight: float = 0.0,
-                upsample_weight: float = 0.0) -> dict[str, torch.Tensor]:
+                pc_beta: float = 1.0, min_disparity: float = 1.0, fg_depth_weight: float = 0.0
+                ) -> dict[str, torch.Tensor]:
     """The CG-Stereo training loss for one batch of :class:`HD3Stereo` outputs.
 
     ``gt_disp`` (B, 1, H, W) px, 0 = invalid (the padded size of the images); ``fg_mask``
@@ -176,14 +173,13 @@ def stereo_loss(outputs: dict[str, Any], gt_disp: torch.Tensor, fg_mask: torch.T
     (0 removes L_pc); ``level_weights`` per level, coarse to fine (default all 1).
     ``fg_depth_weight`` p >= 0: L_fg averages each level's KL with weights ``depth ** p``
     (:func:`depth_weights`, from the level's GT disparity); 0 weights every foreground pixel alike.
-    L_bg always weights its pixels alike. ``upsample_weight`` >= 0: weight of L_up, the full-resolution
-    smooth L1 (1 px) ``lambda_fg mean_fg + (1 - lambda_fg) mean_bg`` over valid GT pixels.
+    L_bg always weights its pixels alike.
 
-    Returns scalar tensors ``total``, ``fg``, ``bg``, ``pc``, ``up`` and ``fg_level{l}``, ``bg_level{l}``.
+    Returns scalar tensors ``total``, ``fg``, ``bg``, ``pc`` and ``fg_level{l}``, ``bg_level{l}``.
     """
-    if not 0.0 <= lambda_fg <= 1.0 or alpha < 0 or fg_depth_weight < 0 or upsample_weight < 0:
-        raise ValueError(f"need 0 <= lambda_fg <= 1 and alpha, fg_depth_weight, upsample_weight >= 0, "
-                         f"got {lambda_fg}, {alpha}, {fg_depth_weight}, {upsample_weight}")
+    if not 0.0 <= lambda_fg <= 1.0 or alpha < 0 or fg_depth_weight < 0:
+        raise ValueError(f"need 0 <= lambda_fg <= 1, alpha >= 0 and fg_depth_weight >= 0, "
+                         f"got {lambda_fg}, {alpha}, {fg_depth_weight}")
     disparity = outputs["disparity"]
     if gt_disp.shape != disparity.shape:
         raise ValueError(f"gt_disp {tuple(gt_disp.shape)} must match the prediction {tuple(disparity.shape)}")
@@ -219,11 +215,21 @@ def stereo_loss(outputs: dict[str, Any], gt_disp: torch.Tensor, fg_mask: torch.T
         base = _batch_vector(baseline, b, "baseline", disparity.device)
         pc = point_cloud_loss(disparity, gt, fg, gt > 0, fu, base, _batch_projections(P2, b), gt_depth,
                               pc_beta, min_disparity)
-    up = disparity.sum() * 0.0
-    if upsample_weight > 0:
-        ok = (gt > 0).to(disparity.dtype)
-        err = F.smooth_l1_loss(outputs.get("upsampler_disparity", disparity), gt, beta=1.0, reduction="none")
-        up = lambda_fg * _weighted_mean(err, fg * ok) + (1.0 - lambda_fg) * _weighted_mean(err, (1.0 - fg) * ok)
-    out.update(fg=loss_fg, bg=loss_bg, pc=pc, up=up,
-               total=lambda_fg * loss_fg + (1.0 - lambda_fg) * loss_bg + alpha * pc + upsample_weight * up)
+    out.update(fg=loss_fg, bg=loss_bg, pc=pc,
+               total=lambda_fg * loss_fg + (1.0 - lambda_fg) * loss_bg + alpha * pc)
     return out
+
+
+def upsample_loss(disparity: torch.Tensor, gt_disp: torch.Tensor, fg_mask: torch.Tensor, lambda_fg: float
+                  ) -> torch.Tensor:
+    """L_up: ``lambda_fg mean_fg + (1 - lambda_fg) mean_bg`` of the smooth L1 (1 px) between the
+    (B, 1, H, W) full-resolution disparity and the GT (px, 0 = invalid), over the valid pixels of the
+    foreground (``fg_mask`` bool/ids/[0, 1], soft weights as given) and of the rest."""
+    if gt_disp.shape != disparity.shape:
+        raise ValueError(f"gt_disp {tuple(gt_disp.shape)} must match the prediction {tuple(disparity.shape)}")
+    if not 0.0 <= lambda_fg <= 1.0:
+        raise ValueError(f"need 0 <= lambda_fg <= 1, got {lambda_fg}")
+    fg = as_foreground_weight(fg_mask, disparity)
+    ok = (gt_disp > 0).to(disparity.dtype)
+    err = F.smooth_l1_loss(disparity, gt_disp, beta=1.0, reduction="none")
+    return lambda_fg * _weighted_mean(err, fg * ok) + (1.0 - lambda_fg) * _weighted_mean(err, (1.0 - fg) * ok)

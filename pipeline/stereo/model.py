@@ -26,7 +26,9 @@ Full resolution: the finest level's disparity (stride s) is upsampled bilinearly
 as published), or with ``upsample="convex"`` by :class:`ConvexUpsampler`: every full-resolution pixel
 is a learned convex combination of the 3 x 3 coarse cells around its own (RAFT's upsampling, Teed and
 Deng 2020), guided by the left features, the left image and (split) the foreground mask at full
-resolution, so object edges stay sharp instead of blending object and background over s pixels.
+resolution, so object edges stay sharp instead of blending object and background over s pixels. It
+is trained after the rest, on the frozen network (:meth:`HD3Stereo.freeze_all_but_upsampler`): trained
+together, its full-resolution loss set the matching back (README, "Stereo").
 
 With ``first_level`` f > 0 the f coarsest levels are not decoded: the backbone still aggregates its
 coarser maps into the finer ones, but decoding starts at stride 2 ** (6 - f) with no prior, as level
@@ -226,8 +228,6 @@ class HD3Stereo(nn.Module):
     * ``prior_levels`` list of (B, 1, h_l, w_l) upsampled coarser disparity that level l refined, in
       level-l pixels (zeros at level 0); ``strides`` the level strides;
     * ``fg_levels`` list of (B, 1, h_l, w_l) foreground fractions used for fusion (empty unless split).
-    * ``upsampler_disparity`` (convex upsampling only) (B, 1, H, W) px: ``disparity`` computed from the
-      detached finest level, whose gradient reaches the upsampler only (its features are detached too).
     """
 
     def __init__(self, config: StereoNetConfig | None = None) -> None:
@@ -274,6 +274,33 @@ class HD3Stereo(nn.Module):
         """Copy the foreground decoder chain into the background one (the paper starts both equal)."""
         if len(self.decoders) == 2:
             self.decoders[1].load_state_dict(self.decoders[0].state_dict())
+
+    def load_matching_network(self, trained: HD3Stereo) -> None:
+        """Copy every weight of ``trained``, a model of this structure but for the upsampling (trained
+        with ``upsample="bilinear"``); a convex upsampler here keeps its own weights. Raises ValueError
+        when the structures differ otherwise."""
+        if replace(trained.config, upsample=self.config.upsample) != self.config:
+            raise ValueError(f"structures differ: trained {trained.config}, this {self.config}")
+        state = {k: v.clone() for k, v in trained.state_dict().items() if not k.startswith("upsampler.")}
+        state.update({k: v for k, v in self.state_dict().items() if k.startswith("upsampler.")})
+        self.load_state_dict(state, strict=True)
+
+    def freeze_all_but_upsampler(self) -> None:
+        """Train the convex upsampler alone: every other weight stops taking gradients, and
+        :meth:`train` keeps the rest in eval mode (its BN statistics frozen too)."""
+        if self.upsampler is None:
+            raise ValueError("this model has no convex upsampler to train")
+        self.requires_grad_(False)
+        self.upsampler.requires_grad_(True)
+        self.upsampler_only = True
+
+    def train(self, mode: bool = True) -> HD3Stereo:
+        super().train(mode)
+        if getattr(self, "upsampler_only", False):
+            for name, child in self.named_children():
+                if name != "upsampler":
+                    child.train(False)
+        return self
 
     def load_shared_decoder(self, single: HD3Stereo) -> None:
         """Start this split model from a single-decoder model of the same structure: every weight is
@@ -345,14 +372,9 @@ class HD3Stereo(nn.Module):
             out["confidence"] = F.interpolate(conf, size=full, mode="nearest")  # as HD3's confidence view
         else:
             guide = left if fg is None else torch.cat([left, fg], 1)
-            # detached features too: with L_up's gradient in the shared finest features, that level's
-            # val EPE doubled in a measured run (the upsampler is a head; the matching stays HD3's)
-            weights = self.upsampler(feats[cfg.num_levels - 1][:b].detach(), guide, disp)
+            weights = self.upsampler(feats[cfg.num_levels - 1][:b], guide, disp)
             up = convex_upsample(disp, weights)
             out["confidence"] = convex_upsample(conf, weights)  # each pixel's confidence from its sources
-            # the same pixels from the detached cells: what L_up trains the upsampler on, so that the
-            # full-resolution loss leaves the densities to the KL terms
-            out["upsampler_disparity"] = convex_upsample(disp.detach(), weights) * cfg.output_stride
         out["disparity"] = up * cfg.output_stride
         return out
 

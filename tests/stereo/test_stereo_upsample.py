@@ -1,5 +1,6 @@
 """Convex upsampling (profile.stereo.upsample convex): the combination by hand, the model's outputs,
-the split start from a single model, L_up by hand, and HD3 weights beside a learned upsampler."""
+training the upsampler alone on a frozen network, the split start from a single model, L_up by hand,
+and HD3 weights beside a learned upsampler."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import torch
 from hd3_layout import published_hd3_stereo_shapes
 
 from pipeline.stereo.checkpoint import load_hd3_checkpoint
-from pipeline.stereo.losses import stereo_loss
+from pipeline.stereo.losses import upsample_loss
 from pipeline.stereo.model import HD3Stereo, StereoNetConfig, convex_upsample, neighbourhood
 
 TINY = {"width": 0.125, "tree_levels": (1, 1, 1, 1, 1, 1, 1), "corr_range": (4, 4, 4), "first_level": 1}
@@ -47,30 +48,37 @@ def test_convex_upsample_by_hand() -> None:
 
 
 @pytest.mark.parametrize("split", [False, True])
-def test_convex_model_outputs_and_gradients(split: bool) -> None:
+def test_convex_model_outputs_and_training_the_upsampler_alone(split: bool) -> None:
     torch.manual_seed(0)
+    trained = HD3Stereo(StereoNetConfig(split=split, **TINY))
     model = HD3Stereo(StereoNetConfig(split=split, upsample="convex", **TINY))
+    model.load_matching_network(trained)
+    for key, value in trained.state_dict().items():
+        assert torch.equal(model.state_dict()[key], value), key
     assert model.config.output_stride == 8
+    model.freeze_all_but_upsampler()
+    model.train()
+    assert model.upsampler is not None and model.upsampler.training
+    assert not model.backbone.training and not model.decoders.training and not model.cost_bn.training
     left, right = torch.randn(2, 3, H, W), torch.randn(2, 3, H, W)
     fg = torch.zeros(2, 1, H, W)
     fg[..., 10:40, 20:70] = 1.0
+    stats = {k: v.clone() for k, v in model.state_dict().items() if "running" in k}
     out = model(left, right, fg)
     assert out["disparity"].shape == out["confidence"].shape == (2, 1, H, W)
     disp, conf = out["disparity"].detach(), out["confidence"].detach()
     assert float(disp.min()) >= 0.0
     assert 0.0 <= float(conf.min()) and float(conf.max()) <= 1.0
-    gt = torch.full((2, 1, H, W), 12.0)
-    loss = stereo_loss(out, gt, fg, lambda_fg=0.7, alpha=0.0, upsample_weight=1.0)
-    loss["up"].backward(retain_graph=True)
-    assert model.upsampler is not None
-    grads = [p.grad for p in model.upsampler.parameters()]
-    assert all(g is not None and float(g.abs().sum()) > 0 for g in grads)
-    # L_up trains the upsampler alone, neither the densities nor the features (the KL terms do)
-    assert all(p.grad is None or not p.grad.any() for p in model.decoders.parameters())
-    assert all(p.grad is None or not p.grad.any() for p in model.backbone.parameters())
-    model.zero_grad()
-    loss["total"].backward()
-    assert all(p.grad is not None for p in model.decoders[0].parameters())
+    upsample_loss(out["disparity"], torch.full((2, 1, H, W), 12.0), fg, 0.7).backward()
+    assert all(p.grad is not None and p.grad.any() for p in model.upsampler.parameters())
+    others = [p for n, p in model.named_parameters() if not n.startswith("upsampler.")]
+    assert all(not p.requires_grad and p.grad is None for p in others)
+    for k, v in stats.items():  # BN statistics stay frozen in train mode
+        assert torch.equal(model.state_dict()[k], v), k
+    with pytest.raises(ValueError, match="structures differ"):
+        model.load_matching_network(HD3Stereo(StereoNetConfig(split=not split, **TINY)))
+    with pytest.raises(ValueError, match="no convex upsampler"):
+        trained.freeze_all_but_upsampler()
 
 
 def test_bilinear_model_has_no_upsampler_and_the_mode_is_checked() -> None:
@@ -102,23 +110,19 @@ def test_split_convex_model_from_a_single_one_gives_its_outputs_for_any_mask() -
 
 def test_upsample_loss_by_hand() -> None:
     """L_up: smooth L1 (1 px) of the full-resolution disparity, fg and bg means weighted by lambda_fg."""
-    model = HD3Stereo(StereoNetConfig(**TINY))
-    with torch.no_grad():
-        out = model(torch.randn(1, 3, H, W), torch.randn(1, 3, H, W))
     pred = torch.full((1, 1, H, W), 10.0)
-    out["disparity"] = pred
     gt = torch.full((1, 1, H, W), 10.5)  # background: error 0.5 px -> 0.5 * 0.5^2 = 0.125
     fg = torch.zeros(1, 1, H, W)
     fg[..., :, : W // 2] = 1.0
     gt[..., :, : W // 2] = 13.0  # foreground: error 3 px -> 3 - 0.5 = 2.5
     gt[..., :8, :] = 0.0  # invalid rows count nowhere
-    loss = stereo_loss(out, gt, fg, lambda_fg=0.6, alpha=0.0, upsample_weight=2.0)
-    assert loss["up"].item() == pytest.approx(0.6 * 2.5 + 0.4 * 0.125)
-    off = stereo_loss(out, gt, fg, lambda_fg=0.6, alpha=0.0)
-    assert off["up"].item() == 0.0
-    torch.testing.assert_close(loss["total"], off["total"] + 2.0 * loss["up"])
-    with pytest.raises(ValueError, match="upsample_weight"):
-        stereo_loss(out, gt, fg, lambda_fg=0.6, alpha=0.0, upsample_weight=-1.0)
+    pred[..., :8, :] = 99.0
+    assert upsample_loss(pred, gt, fg, 0.6).item() == pytest.approx(0.6 * 2.5 + 0.4 * 0.125)
+    assert upsample_loss(pred, gt, fg, 1.0).item() == pytest.approx(2.5)
+    with pytest.raises(ValueError, match="lambda_fg"):
+        upsample_loss(pred, gt, fg, 1.5)
+    with pytest.raises(ValueError, match="must match"):
+        upsample_loss(pred[..., :32, :], gt, fg, 0.5)
 
 
 def test_hd3_weights_load_beside_a_convex_upsampler_which_keeps_its_own() -> None:
