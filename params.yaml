@@ -74,8 +74,6 @@ profile:
     first_level: 1
     levels: 4
     shared_epochs: 15
-    upsample: bilinear
-    upsample_epochs: 0
     ema_decay: 0.99
     checkpoint_every: 50
     log_every: 5

@@ -10,9 +10,7 @@ current params: one epoch of the single-decoder network (what a split model trai
 validation. Weights, checkpoints and logs go to a temporary folder, so nothing under ``data/`` is
 touched. Prints seconds per step of each phase and the projected minutes of the whole schedule
 (``shared_epochs`` epochs of the first, the rest of the second; a single-decoder ``stereo`` group trains
-every epoch in the first phase). With ``profile.stereo.upsample: convex`` it also times one epoch of the
-phase that trains the upsampler alone (one more run, less the epoch before it) and adds
-``upsample_epochs`` of them.
+every epoch in the first phase).
 """
 
 from __future__ import annotations
@@ -31,17 +29,12 @@ from stages.config import PathsConfig, ProfileConfig, load_section, read_params
 from stages.train_stereo import train
 
 
-def time_epoch(params: dict[str, Any], group: str, split: bool, work: Path, upsample: bool = False) -> float:
-    """Wall seconds of one training epoch (validation included) of the split or single network, and with
-    ``upsample`` one epoch of the convex upsampler's phase after it."""
+def time_epoch(params: dict[str, Any], group: str, split: bool, work: Path) -> float:
+    """Wall seconds of one training epoch (validation included) of the split or single network."""
     p = copy.deepcopy(params)
     p["stereo"]["model"]["split"] = split
     p["profile"]["stereo"].update({"epochs": 1, "shared_epochs": 0, "nproc": 1})
-    if not upsample:
-        p["profile"]["stereo"].update({"upsample": "bilinear", "upsample_epochs": 0})
-    else:
-        p["profile"]["stereo"].update({"upsample": "convex", "upsample_epochs": 1})
-    tag = ("split" if split else "single") + ("_upsample" if upsample else "")
+    tag = "split" if split else "single"
     for key in ("stereo_models", "checkpoints_dir", "logs_dir"):
         p["paths"][key] = str(work / tag / key)
     start = time.perf_counter()
@@ -63,27 +56,20 @@ def main() -> None:
     split_model = bool(params["stereo"]["model"]["split"])
     shared = tcfg.shared_epochs if split_model else tcfg.epochs
     rest = tcfg.epochs - shared
-    up_epochs = tcfg.upsample_epochs if tcfg.upsample == "convex" else 0
     print(
         f"{args.group}: {n_train} train frames, {steps} steps per epoch, batch {tcfg.batch_size}, crop "
         f"{tcfg.crop[0]}x{tcfg.crop[1]}; schedule {shared} single-decoder + {rest} split epochs"
-        + (f" + {up_epochs} upsampler epochs" if up_epochs else "")
     )
     for threads in args.threads:
         torch.set_num_threads(threads)
         with tempfile.TemporaryDirectory() as tmp:
             single = time_epoch(params, args.group, False, Path(tmp))
             split = time_epoch(params, args.group, True, Path(tmp)) if rest else 0.0
-            up = 0.0
-            if up_epochs:  # one epoch of the last network, then one of its upsampler: the difference
-                last, last_split = (split, True) if rest else (single, False)
-                up = time_epoch(params, args.group, last_split, Path(tmp), upsample=True) - last
-        total = shared * single + rest * split + up_epochs * up
-        line = (f"threads {threads}: single-decoder epoch {single:.1f} s ({single / steps:.3f} s/step), split epoch "
-                f"{split:.1f} s ({split / steps:.3f} s/step)")  # fmt: skip
-        if up_epochs:
-            line += f", upsampler epoch {up:.1f} s ({up / steps:.3f} s/step)"
-        print(f"{line}; projected train_stereo {total / 60:.1f} min")
+        total = shared * single + rest * split
+        print(
+            f"threads {threads}: single-decoder epoch {single:.1f} s ({single / steps:.3f} s/step), split epoch "
+            f"{split:.1f} s ({split / steps:.3f} s/step); projected train_stereo {total / 60:.1f} min"
+        )
 
 
 if __name__ == "__main__":

@@ -87,8 +87,6 @@ class StereoTrainConfig:
     first_level: int = 0  # coarse pyramid levels not decoded (0: from stride 64, as published; 1: from 32)
     shared_epochs: int = 0  # of epochs: first trained with one decoder, which then starts both split
     # decoders (the paper starts both from one pretrained HD3); 0: split from the start
-    upsample: str = "bilinear"  # finest level to full resolution: "bilinear" (published) | "convex" (learned)
-    upsample_epochs: int = 0  # convex: epochs that then train the upsampler alone on the frozen network
 
 
 @dataclass(frozen=True)

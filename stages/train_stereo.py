@@ -9,9 +9,6 @@ The logs' per-epoch validation metrics are named ``val_dense/*``: completed-dept
 val); ``val_dense/level<l>_epe`` is the EPE of each pyramid level's composed disparity (coarse to
 fine, full resolution) on the first ``level_diagnostic_frames`` of them. Progress: a bar on a
 terminal, and a line per epoch (step, loss, validation EPE, time left) on stderr in any case.
-With ``profile.stereo.upsample: convex`` the network trains as with bilinear upsampling, then a last
-phase of ``profile.stereo.upsample_epochs`` trains the convex upsampler alone on the frozen network
-(the loss L_up, :func:`pipeline.stereo.losses.upsample_loss`).
 Checkpoints go to ``paths.checkpoints_dir``/stereo_<group>: a killed run restarted with the same
 params resumes there; a finished run removes them. With ``profile.stereo.nproc`` > 1 the stage
 re-launches itself under torchrun (DistributedDataParallel).
@@ -36,7 +33,6 @@ from pipeline.eval.stereo import StereoEvaluator
 from pipeline.geometry.frames import disparity_to_depth, focal_length, stereo_baseline
 from pipeline.stereo import HD3Stereo, StereoNetConfig, load_hd3_checkpoint, read_hd3_checkpoint, stereo_loss
 from pipeline.stereo.inference import predict_disparity
-from pipeline.stereo.losses import upsample_loss
 from pipeline.stereo.persist import save_stereo_model
 from pipeline.stereo.training_data import StereoFrameSet, augment_sample
 from pipeline.store import FRAMES, StoreReader
@@ -71,7 +67,6 @@ from stages.config import (
 #: LiDAR GT on every val frame), hence their own name.
 VAL_PREFIX = "val_dense/"
 STREAM_SPLIT_PHASE = 21  # seed stream of the split phase after shared epochs (its own batch order)
-STREAM_UPSAMPLE_PHASE = 22  # seed stream of the phase that trains a convex upsampler alone
 
 
 def decoded_levels(train: StereoTrainConfig) -> slice:
@@ -91,16 +86,7 @@ def net_config(stereo: StereoConfig, train: StereoTrainConfig) -> StereoNetConfi
         tree_levels=tuple(train.tree_levels), decoder_channels=train.decoder_channels,
         confidence=stereo.model.confidence,  # type: ignore[arg-type]
         fuse_embeddings=stereo.model.fuse_embeddings, first_level=train.first_level,
-        upsample=train.upsample,  # type: ignore[arg-type]
     )  # fmt: skip
-
-
-def _lambda_fg(stereo: StereoConfig, batch: dict[str, Any]) -> float:
-    lam = stereo.loss.lambda_fg
-    if lam is None:  # uniform over valid pixels: weight the two terms by their pixel shares
-        valid = batch["disparity"] > 0
-        lam = float((batch["fg"] * valid).sum() / valid.sum().clamp(min=1))
-    return lam
 
 
 def make_loss(stereo: StereoConfig, levels: slice = slice(None)) -> Any:
@@ -110,23 +96,15 @@ def make_loss(stereo: StereoConfig, levels: slice = slice(None)) -> Any:
 
     def loss_fn(model: torch.nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         out = model(batch["left"], batch["right"], batch["fg"])
-        lam = _lambda_fg(stereo, batch)
+        valid = batch["disparity"] > 0
+        lam = loss_cfg.lambda_fg
+        if lam is None:  # uniform over valid pixels: weight the two terms by their pixel shares
+            lam = float((batch["fg"] * valid).sum() / valid.sum().clamp(min=1))
         return stereo_loss(out, batch["disparity"], batch["fg"], lambda_fg=lam, alpha=loss_cfg.alpha,
                            focal_u=batch["focal_u"], baseline=batch["baseline"], P2=batch["P2"],
                            level_weights=level_weights, pc_beta=loss_cfg.pc_beta,
                            decomposition=loss_cfg.decomposition,  # type: ignore[arg-type]
                            fg_depth_weight=loss_cfg.fg_depth_weight)  # fmt: skip
-
-    return loss_fn
-
-
-def make_upsample_loss(stereo: StereoConfig) -> Any:
-    """The loss of the upsampler phase: L_up (:func:`pipeline.stereo.losses.upsample_loss`) alone."""
-
-    def loss_fn(model: torch.nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
-        out = model(batch["left"], batch["right"], batch["fg"])
-        up = upsample_loss(out["disparity"], batch["disparity"], batch["fg"], _lambda_fg(stereo, batch))
-        return {"total": up, "up": up}
 
     return loss_fn
 
@@ -221,19 +199,6 @@ def _schedule(tcfg: StereoTrainConfig, epochs: int, seed: int) -> TrainSchedule:
     )  # fmt: skip
 
 
-def upsample_epochs(config: StereoNetConfig, tcfg: StereoTrainConfig) -> int:
-    """Epochs of the last phase, which trains a convex upsampler alone on the frozen network (0 with
-    bilinear upsampling, which has nothing to train)."""
-    n = tcfg.upsample_epochs
-    if config.upsample == "convex" and n < 1:
-        raise ParamsError(f"params key 'profile.stereo.upsample_epochs' must be >= 1 with profile.stereo.upsample "
-                          f"convex (nothing else trains the upsampler), got {n}")  # fmt: skip
-    if config.upsample == "bilinear" and n != 0:
-        raise ParamsError(f"params key 'profile.stereo.upsample_epochs' must be 0 with profile.stereo.upsample "
-                          f"bilinear (it has nothing to train), got {n}")  # fmt: skip
-    return n
-
-
 def phase_epochs(config: StereoNetConfig, tcfg: StereoTrainConfig) -> tuple[int, int]:
     """(shared, split) epochs: a split model trains its first ``shared_epochs`` with one decoder; a
     single-decoder model trains all ``epochs`` in one phase (it is all shared)."""
@@ -254,12 +219,9 @@ def train(group: str, params: dict[str, Any]) -> None:
     tcfg = profile.stereo
     seed_everything(seed)
     config = net_config(stereo, tcfg)
-    up_epochs = upsample_epochs(config, tcfg)
     shared_epochs, split_epochs = phase_epochs(config, tcfg)
-    # a convex upsampler trains last, alone: the network trains as with bilinear upsampling until then
-    matching = replace(config, upsample="bilinear")
     # with shared epochs, phase 1 trains this single-decoder model and phase 2 the split one from it
-    model = HD3Stereo(replace(matching, split=False) if shared_epochs else matching)
+    model = HD3Stereo(replace(config, split=False) if shared_epochs else config)
     if stereo.init_checkpoint:
         load_hd3_checkpoint(model, read_hd3_checkpoint(stereo.init_checkpoint))
     if stereo.sync_split_decoders:
@@ -278,11 +240,11 @@ def train(group: str, params: dict[str, Any]) -> None:
     log_dir = Path(paths.logs_dir) / f"stereo_{group}"
 
     def run_phase(net: HD3Stereo, epochs: int, phase: str, phase_seed: int, ckpt: Path, offset: tuple[int, int],
-                  log: bool = True, phase_loss: Any = loss_fn) -> Any:  # fmt: skip
+                  log: bool = True) -> Any:  # fmt: skip
         reporter = EpochReporter(epochs * steps_per_epoch, epochs, label=phase) if main else None
         try:
             return fit(
-                net, train_set, phase_loss, _schedule(tcfg, epochs, phase_seed), ckpt,
+                net, train_set, loss_fn, _schedule(tcfg, epochs, phase_seed), ckpt,
                 logger=MetricLogger(log_dir, step_offset=offset[0], epoch_offset=offset[1]) if main and log else None,
                 val_fn=make_validation(val_set, ev.far_depth, tcfg.level_diagnostic_frames,
                                        reporter.on_epoch if reporter else None, ev.d1_abs_px, ev.d1_rel),
@@ -296,35 +258,24 @@ def train(group: str, params: dict[str, Any]) -> None:
 
     history: list[dict[str, Any]] = []
     steps = 0
-    # once a later phase has a checkpoint the earlier ones are complete: restoring them must not cut the
-    # later phases' rows from the log
-    up_started = up_epochs > 0 and (ckpt_dir / "upsample" / CHECKPOINT_NAME).exists()
-    with distributed_context(tcfg.device):  # every phase in one process group under torchrun
+    with distributed_context(tcfg.device):  # both phases in one process group under torchrun
         if shared_epochs:
-            split_started = up_started or (ckpt_dir / "split" / CHECKPOINT_NAME).exists()
+            # once the split phase has a checkpoint the shared one is complete: restoring it must not cut
+            # the split phase's rows from the log
+            split_started = (ckpt_dir / "split" / CHECKPOINT_NAME).exists()
             first = run_phase(model, shared_epochs, "shared", seed, ckpt_dir / "shared", (0, 0), log=not split_started)
-            model = HD3Stereo(matching)
+            model = HD3Stereo(config)
             model.load_shared_decoder(first.model)  # type: ignore[arg-type]
             history += [{**h, "phase": "shared"} for h in first.history]
             steps = first.step
             result = run_phase(model, split_epochs, "split", derive_seed(seed, STREAM_SPLIT_PHASE), ckpt_dir / "split",
-                               (steps, shared_epochs), log=not up_started)  # fmt: skip
+                               (steps, shared_epochs))  # fmt: skip
             history += [{**h, "epoch": h["epoch"] + shared_epochs, "step": h["step"] + steps, "phase": "split"}
                         for h in result.history]  # fmt: skip
         else:
-            result = run_phase(model, split_epochs, "split" if config.split else "single", seed, ckpt_dir, (0, 0),
-                               log=not up_started)  # fmt: skip
+            result = run_phase(model, split_epochs, "split" if config.split else "single", seed, ckpt_dir, (0, 0))
             history += result.history
         steps += result.step
-        if up_epochs:
-            model = HD3Stereo(config)
-            model.load_matching_network(result.model)  # type: ignore[arg-type]
-            model.freeze_all_but_upsampler()
-            result = run_phase(model, up_epochs, "upsample", derive_seed(seed, STREAM_UPSAMPLE_PHASE),
-                               ckpt_dir / "upsample", (steps, tcfg.epochs), phase_loss=make_upsample_loss(stereo))  # fmt: skip
-            history += [{**h, "epoch": h["epoch"] + tcfg.epochs, "step": h["step"] + steps, "phase": "upsample"}
-                        for h in result.history]  # fmt: skip
-            steps += result.step
     if main:
         save_stereo_model(Path(paths.stereo_models) / f"{group}.pt", result.model, config,  # type: ignore[arg-type]
                           {"group": group, "classes": classes, "steps": steps, "shared_epochs": shared_epochs,

@@ -26,8 +26,6 @@ stereo:
   levels: 4                 # pyramid levels decoded from first_level on (null: down to the finest)
   shared_epochs: 15         # of epochs: the first 15 train one decoder, which then starts both split decoders
                             # (the paper starts both from one pretrained HD3); measured: README, "Stereo"
-  upsample: bilinear        # stride 4 -> full resolution: bilinear (published) | convex (learned, RAFT's)
-  upsample_epochs: 0        # convex: epochs that then train the upsampler alone (full-resolution smooth L1)
   ema_decay: 0.99           # validate and keep a moving average of the weights
   checkpoint_every: 50      # steps
   log_every: 5

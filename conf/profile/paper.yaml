@@ -21,8 +21,6 @@ stereo:
   first_level: 0            # coarse pyramid levels not decoded (0: from stride 64 as published; 1: from 32)
   levels: null               # pyramid levels decoded from first_level on (null: down to the finest)
   shared_epochs: 0          # of epochs, first with one decoder that then starts both split ones (the paper pretrains on FlyingThings3D instead)
-  upsample: bilinear        # finest level -> full resolution: bilinear (published) | convex (learned)
-  upsample_epochs: 0        # convex: epochs that then train the upsampler alone on the frozen network
   ema_decay: null
   checkpoint_every: 500
   log_every: 20

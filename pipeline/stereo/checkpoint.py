@@ -123,10 +123,7 @@ def map_hd3_state_dict(state_dict: Mapping[str, torch.Tensor], model: nn.Module,
             else:
                 mapped[t] = tensor
     has_counters = any(k.endswith("num_batches_tracked") for k in state_dict)
-    # a learned upsampler is not part of HD3: it keeps the model's own initial weights
-    kept = {k: own[k] for k in own if k.startswith("upsampler.")}
-    missing = [k for k in own if k not in mapped and k not in kept
-               and (has_counters or not k.endswith("num_batches_tracked"))]  # fmt: skip
+    missing = [k for k in own if k not in mapped and (has_counters or not k.endswith("num_batches_tracked"))]
     if unexpected or missing or mismatched:
         parts = [f"{source} does not match the HD3 stereo model:"]
         if unexpected:
@@ -140,7 +137,6 @@ def map_hd3_state_dict(state_dict: Mapping[str, torch.Tensor], model: nn.Module,
         if mismatched:
             parts.append("  hint: only width 1.0, the DLA-34 depth and corr_range (4,)*6 from stride 64 match HD3")
         raise HD3CheckpointError("\n".join(parts))
-    mapped.update(kept)
     for k in own:  # BN counters absent from very old checkpoints: start them at zero
         mapped.setdefault(k, torch.zeros_like(own[k]))
     return mapped
@@ -150,8 +146,7 @@ def load_hd3_checkpoint(model: nn.Module, checkpoint: Mapping[str, Any], source:
     """Load a published HD3 stereo checkpoint (``{"state_dict": ...}`` or the state dict itself).
 
     Both split decoder chains receive the published decoder weights. Raises
-    :class:`HD3CheckpointError` on any mismatch; on success every model tensor was replaced, except
-    a convex upsampler's (HD3 has none), which keeps its initial weights.
+    :class:`HD3CheckpointError` on any mismatch; on success every model tensor was replaced.
     """
     state = checkpoint.get("state_dict", checkpoint)
     if not isinstance(state, Mapping) or not all(torch.is_tensor(v) for v in state.values()):

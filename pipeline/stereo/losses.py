@@ -14,9 +14,6 @@ L_fg / L_bg: per level, the KL divergence KL(target || predicted) summed over bi
 valid pixels weighted by the foreground fraction m_l (resp. 1 - m_l) of the pixel, then combined
 with per-level weights. L_pc: smooth L1 between foreground points back-projected from the predicted
 full-resolution disparity and the GT points, rect camera frame, metres.
-:func:`upsample_loss` (L_up), not part of the paper's loss, trains a convex upsampler
-(:class:`~pipeline.stereo.model.ConvexUpsampler`) on the frozen network: smooth L1 (px) of the
-full-resolution disparity on valid GT pixels, foreground and background means weighted as L_fg and L_bg.
 
 Shape glossary: B batch, H x W full resolution, h x w a level, K bins.
 """
@@ -218,18 +215,3 @@ def stereo_loss(outputs: dict[str, Any], gt_disp: torch.Tensor, fg_mask: torch.T
     out.update(fg=loss_fg, bg=loss_bg, pc=pc,
                total=lambda_fg * loss_fg + (1.0 - lambda_fg) * loss_bg + alpha * pc)
     return out
-
-
-def upsample_loss(disparity: torch.Tensor, gt_disp: torch.Tensor, fg_mask: torch.Tensor, lambda_fg: float
-                  ) -> torch.Tensor:
-    """L_up: ``lambda_fg mean_fg + (1 - lambda_fg) mean_bg`` of the smooth L1 (1 px) between the
-    (B, 1, H, W) full-resolution disparity and the GT (px, 0 = invalid), over the valid pixels of the
-    foreground (``fg_mask`` bool/ids/[0, 1], soft weights as given) and of the rest."""
-    if gt_disp.shape != disparity.shape:
-        raise ValueError(f"gt_disp {tuple(gt_disp.shape)} must match the prediction {tuple(disparity.shape)}")
-    if not 0.0 <= lambda_fg <= 1.0:
-        raise ValueError(f"need 0 <= lambda_fg <= 1, got {lambda_fg}")
-    fg = as_foreground_weight(fg_mask, disparity)
-    ok = (gt_disp > 0).to(disparity.dtype)
-    err = F.smooth_l1_loss(disparity, gt_disp, beta=1.0, reduction="none")
-    return lambda_fg * _weighted_mean(err, fg * ok) + (1.0 - lambda_fg) * _weighted_mean(err, (1.0 - fg) * ok)

@@ -22,14 +22,6 @@ Embeddings: by default each decoder reads its *own* chain's previous embedding, 
 ("E^{l-1}_fg or E^{l-1}_bg"); ``fuse_embeddings=True`` instead feeds both decoders the mask-fused
 embedding.
 
-Full resolution: the finest level's disparity (stride s) is upsampled bilinearly (``upsample="bilinear"``,
-as published), or with ``upsample="convex"`` by :class:`ConvexUpsampler`: every full-resolution pixel
-is a learned convex combination of the 3 x 3 coarse cells around its own (RAFT's upsampling, Teed and
-Deng 2020), guided by the left features, the left image and (split) the foreground mask at full
-resolution, so object edges stay sharp instead of blending object and background over s pixels. It
-is trained after the rest, on the frozen network (:meth:`HD3Stereo.freeze_all_but_upsampler`): trained
-together, its full-resolution loss set the matching back (README, "Stereo").
-
 With ``first_level`` f > 0 the f coarsest levels are not decoded: the backbone still aggregates its
 coarser maps into the finer ones, but decoding starts at stride 2 ** (6 - f) with no prior, as level
 0 does (for small images, where the stride-64 level is a few pixels high and learns nothing).
@@ -41,7 +33,7 @@ Shape glossary: B batch, H x W input (multiples of 64), h_l x w_l = (H, W) / 2 *
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -51,8 +43,6 @@ from pipeline.stereo.backbone import DLA34_LEVELS, DLAUpBackbone, scale_channels
 from pipeline.stereo.correlation import correlation_1d, upsample_disparity, warp_by_disparity
 from pipeline.stereo.decoder import DensityDecoder
 from pipeline.stereo.density import ConfidenceMode, density_confidence, density_to_residual
-
-UpsampleMode = Literal["bilinear", "convex"]
 
 #: Stride of pyramid level 0 as a power of two (HD3's ``ds``): level l has stride 2 ** (6 - l).
 COARSEST_LOG2_STRIDE = 6
@@ -73,8 +63,6 @@ class StereoNetConfig:
     min_channels: lower bound of any scaled channel count.
     confidence: "pair" (mass of the decoded bin pair, HD3) or "max" (largest bin).
     fuse_embeddings: feed both split decoders the mask-fused embedding instead of their own.
-    upsample: "bilinear" (published) or "convex" (:class:`ConvexUpsampler`) from the finest level to
-        full resolution.
     """
 
     width: float = 1.0
@@ -86,7 +74,6 @@ class StereoNetConfig:
     confidence: ConfidenceMode = "pair"
     fuse_embeddings: bool = False
     first_level: int = 0
-    upsample: UpsampleMode = "bilinear"
 
     def __post_init__(self) -> None:
         if not 0 <= self.first_level < COARSEST_LOG2_STRIDE:
@@ -100,8 +87,6 @@ class StereoNetConfig:
             raise ValueError(f"width must be positive, got {self.width}")
         if self.confidence not in ("pair", "max"):
             raise ValueError(f"confidence must be 'pair' or 'max', got {self.confidence!r}")
-        if self.upsample not in ("bilinear", "convex"):
-            raise ValueError(f"upsample must be 'bilinear' or 'convex', got {self.upsample!r}")
 
     @property
     def num_levels(self) -> int:
@@ -153,56 +138,6 @@ def fuse_log_densities(logits_fg: torch.Tensor, logits_bg: torch.Tensor, m: torc
     return torch.logaddexp(log_m + F.log_softmax(logits_fg, 1), log_1m + F.log_softmax(logits_bg, 1))
 
 
-def neighbourhood(x: torch.Tensor) -> torch.Tensor:
-    """(B, C, h, w) -> (B, C, 9, h, w): each cell's 3 x 3 neighbourhood, row-major, the centre at 4;
-    borders replicate the edge cells."""
-    b, c, h, w = x.shape
-    cells = F.unfold(F.pad(x, (1, 1, 1, 1), mode="replicate"), 3)
-    return cells.view(b, c, 9, h, w)
-
-
-def convex_upsample(values: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """Upsample (B, C, h, w) cell values by s with convex weights (B, 9, s, s, h, w) (summing to 1 over
-    the 9 neighbours): full-resolution pixel (s y + i, s x + j) gets sum_k weights[:, k, i, j, y, x]
-    times neighbour k of cell (y, x). Returns (B, C, s h, s w); values are not rescaled."""
-    b, c, h, w = values.shape
-    s = weights.shape[2]
-    if weights.shape != (b, 9, s, s, h, w):
-        raise ValueError(f"weights must be (B, 9, s, s, h, w) for values {tuple(values.shape)}, "
-                         f"got {tuple(weights.shape)}")  # fmt: skip
-    up = (neighbourhood(values)[:, :, :, None, None] * weights[:, None]).sum(2)  # (B, C, s, s, h, w)
-    return up.permute(0, 1, 4, 2, 5, 3).reshape(b, c, h * s, w * s)
-
-
-class ConvexUpsampler(nn.Module):
-    """Predicts the convex weights (B, 9, s, s, h, w) that upsample the finest level by its stride s.
-
-    Input per coarse cell, in this order: the left features (``feat_channels``), the detached disparity
-    differences from the cell to its 9 neighbours (level pixels, where an edge is), and the
-    full-resolution guide images (``guide_channels``: the normalised left image, then the foreground
-    mask when split) folded into the cell by pixel-unshuffle (s^2 values per guide channel). A 3x3 conv (``hidden``
-    channels), ReLU, and a 1x1 conv to 9 s^2 logits, softmax over the 9 neighbours; small initial
-    logits start it near a 3 x 3 box filter.
-    """
-
-    def __init__(self, feat_channels: int, guide_channels: int, stride: int, hidden: int) -> None:
-        super().__init__()
-        self.stride = stride
-        cin = feat_channels + guide_channels * stride * stride + 9
-        self.net = nn.Sequential(
-            nn.Conv2d(cin, hidden, 3, padding=1), nn.ReLU(), nn.Conv2d(hidden, 9 * stride * stride, 1)
-        )
-
-    def forward(self, feats: torch.Tensor, guide: torch.Tensor, disparity: torch.Tensor) -> torch.Tensor:
-        """``feats`` (B, C, h, w); ``guide`` (B, G, s h, s w); ``disparity`` (B, 1, h, w) level px."""
-        s = self.stride
-        d = disparity.detach()
-        steps = (neighbourhood(d) - d.unsqueeze(2)).flatten(1, 2)
-        x = torch.cat([feats, steps, F.pixel_unshuffle(guide, s)], 1)  # guide last: see load_shared_decoder
-        b, _, h, w = feats.shape
-        return torch.softmax(self.net(x).view(b, 9, s, s, h, w), 1)
-
-
 @dataclass
 class _Branch:
     """Running state of one decoder chain across levels."""
@@ -219,8 +154,7 @@ class HD3Stereo(nn.Module):
     (required when split, ignored otherwise). Returns a dict:
 
     * ``disparity`` (B, 1, H, W) float, full-resolution pixels, >= 0;
-    * ``confidence`` (B, 1, H, W) in [0, 1] from the finest level's density (nearest-upsampled; with
-      the convex upsampler, combined with the disparity's weights);
+    * ``confidence`` (B, 1, H, W) in [0, 1] from the finest level's density;
     * ``log_density`` list over levels of (B, K, h_l, w_l) normalised log-densities (fused if split);
     * ``logits`` list over decoder chains (``[single]`` or ``[fg, bg]``) of lists over levels of
       (B, K, h_l, w_l) raw logits;
@@ -247,11 +181,6 @@ class HD3Stereo(nn.Module):
                 levels.append(DensityDecoder(cin, k, embed, hidden))
             chains.append(nn.ModuleList(levels))
         self.decoders = nn.ModuleList(chains)
-        self.upsampler = None
-        if cfg.upsample == "convex":
-            finest = self.backbone.pyramid_channels[cfg.first_level + cfg.num_levels - 1]
-            self.upsampler = ConvexUpsampler(finest, 3 + int(cfg.split), cfg.output_stride,
-                                             scale_channels(256, cfg.width, cfg.min_channels))
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -275,51 +204,17 @@ class HD3Stereo(nn.Module):
         if len(self.decoders) == 2:
             self.decoders[1].load_state_dict(self.decoders[0].state_dict())
 
-    def load_matching_network(self, trained: HD3Stereo) -> None:
-        """Copy every weight of ``trained``, a model of this structure but for the upsampling (trained
-        with ``upsample="bilinear"``); a convex upsampler here keeps its own weights. Raises ValueError
-        when the structures differ otherwise."""
-        if replace(trained.config, upsample=self.config.upsample) != self.config:
-            raise ValueError(f"structures differ: trained {trained.config}, this {self.config}")
-        state = {k: v.clone() for k, v in trained.state_dict().items() if not k.startswith("upsampler.")}
-        state.update({k: v for k, v in self.state_dict().items() if k.startswith("upsampler.")})
-        self.load_state_dict(state, strict=True)
-
-    def freeze_all_but_upsampler(self) -> None:
-        """Train the convex upsampler alone: every other weight stops taking gradients, and
-        :meth:`train` keeps the rest in eval mode (its BN statistics frozen too)."""
-        if self.upsampler is None:
-            raise ValueError("this model has no convex upsampler to train")
-        self.requires_grad_(False)
-        self.upsampler.requires_grad_(True)
-        self.upsampler_only = True
-
-    def train(self, mode: bool = True) -> HD3Stereo:
-        super().train(mode)
-        if getattr(self, "upsampler_only", False):
-            for name, child in self.named_children():
-                if name != "upsampler":
-                    child.train(False)
-        return self
-
     def load_shared_decoder(self, single: HD3Stereo) -> None:
         """Start this split model from a single-decoder model of the same structure: every weight is
         copied, the single decoder chain into both split chains (the paper starts both decoders from
-        one pretrained HD3); a convex upsampler's mask inputs start at zero weight. Raises ValueError
-        when the structures differ."""
+        one pretrained HD3). Raises ValueError when the structures differ."""
         if not self.config.split or single.config.split:
             raise ValueError("load_shared_decoder copies a single-decoder model into a split one")
         if replace(single.config, split=True) != self.config:
             raise ValueError(f"structures differ: single {single.config}, split {self.config}")
         state: dict[str, torch.Tensor] = {}
-        own = self.state_dict()
         for key, value in single.state_dict().items():
-            if key.startswith("upsampler.") and own[key].shape != value.shape:
-                # the split upsampler also reads the mask (its last input channels): they start at zero
-                grown = torch.zeros_like(own[key])
-                grown[:, : value.shape[1]] = value
-                state[key] = grown
-            elif key.startswith("decoders.0."):
+            if key.startswith("decoders.0."):
                 rest = key.removeprefix("decoders.0.")
                 state[f"decoders.0.{rest}"] = value.clone()
                 state[f"decoders.1.{rest}"] = value.clone()
@@ -366,16 +261,10 @@ class HD3Stereo(nn.Module):
                 prior = upsample_disparity(disp)
         out["logits"] = [br.logits for br in branches]
         full = left.shape[-2:]
-        conf = density_confidence(log_density.exp(), cfg.confidence)
-        if self.upsampler is None:
-            up = F.interpolate(disp, size=full, mode="bilinear", align_corners=True)
-            out["confidence"] = F.interpolate(conf, size=full, mode="nearest")  # as HD3's confidence view
-        else:
-            guide = left if fg is None else torch.cat([left, fg], 1)
-            weights = self.upsampler(feats[cfg.num_levels - 1][:b], guide, disp)
-            up = convex_upsample(disp, weights)
-            out["confidence"] = convex_upsample(conf, weights)  # each pixel's confidence from its sources
+        up = F.interpolate(disp, size=full, mode="bilinear", align_corners=True)
         out["disparity"] = up * cfg.output_stride
+        conf = density_confidence(log_density.exp(), cfg.confidence)
+        out["confidence"] = F.interpolate(conf, size=full, mode="nearest")  # as HD3's confidence view
         return out
 
     def _decode_level(self, lvl: int, cost: torch.Tensor, ref: torch.Tensor, prior: torch.Tensor,

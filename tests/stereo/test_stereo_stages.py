@@ -170,33 +170,6 @@ def test_shared_epochs_must_leave_a_split_epoch(in_project: Path) -> None:
         train_stereo.train("car", params)
 
 
-def test_convex_upsampler_trains_last_on_the_frozen_network(in_project: Path) -> None:
-    """profile.stereo.upsample=convex: shared and split phases as with bilinear upsampling, then a phase
-    that trains the upsampler alone; the model file rebuilds it, the log continues."""
-    from pipeline.stereo.persist import load_stereo_model
-    from stages import train_stereo
-    from stages.config import ParamsError
-
-    params = yaml.safe_load((in_project / "params.yaml").read_text())
-    params["profile"]["stereo"].update(epochs=2, shared_epochs=1, upsample="convex", upsample_epochs=0)
-    for key in ("stereo_models", "logs_dir", "checkpoints_dir"):
-        params["paths"][key] = str(in_project / "convex" / key)
-    with pytest.raises(ParamsError, match=r"profile.stereo.upsample_epochs' must be >= 1"):
-        train_stereo.train("car", params)
-    params["profile"]["stereo"]["upsample_epochs"] = 1
-    train_stereo.train("car", params)
-    model, meta = load_stereo_model(in_project / "convex/stereo_models/car.pt")
-    assert model.config.split and model.config.upsample == "convex" and model.upsampler is not None
-    assert meta["steps"] == 3
-    assert [(h["phase"], h["epoch"], h["step"]) for h in meta["history"]] == [
-        ("shared", 0, 1), ("split", 1, 2), ("upsample", 2, 3)]
-    tsv = in_project / "convex/logs_dir/stereo_car/plots/metrics/train/total.tsv"
-    assert [line.split("\t")[0] for line in tsv.read_text().splitlines()[1:]] == ["1", "2", "3"]
-    params["profile"]["stereo"].update(upsample="bilinear", upsample_epochs=1)
-    with pytest.raises(ParamsError, match=r"must be 0 with profile.stereo.upsample bilinear"):
-        train_stereo.train("car", params)
-
-
 def test_shared_epochs_run_killed_in_the_split_phase_resumes_to_the_same_model(
     in_project: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
