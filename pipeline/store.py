@@ -24,6 +24,8 @@ from __future__ import annotations
 import os
 import shutil
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -378,6 +380,32 @@ def replace_dir(src: str | Path, dst: str | Path) -> None:
     """Move the complete directory ``src`` to ``dst``, replacing an existing ``dst`` (for a stage whose
     output is a folder of stores: build it at a temporary path, then call this)."""
     _replace_dir(Path(src), Path(dst))
+
+
+@contextmanager
+def staged_dir(dst: str | Path) -> Iterator[Path]:
+    """Build a stage's output folder ``dst`` at a hidden temporary path beside it, then swap it in.
+
+    Yields the empty staging folder (``.<name>.tmp`` next to ``dst``; a stale one from a killed run
+    is removed first). When the ``with`` body returns, the staging folder replaces ``dst`` whole
+    (:func:`replace_dir`); when it raises, ``dst`` is left exactly as it was and the staging folder is
+    removed. Every stage that writes a folder output goes through this, so a killed or failing stage
+    never leaves a half output at a declared path::
+
+        with staged_dir(out_dir) as tmp:
+            write_things(tmp / "car.zarr")
+    """
+    dst = Path(dst)
+    staging = dst.parent / f".{dst.name}.tmp"
+    if staging.exists() or staging.is_symlink():
+        shutil.rmtree(staging) if staging.is_dir() and not staging.is_symlink() else staging.unlink()
+    staging.mkdir(parents=True)
+    try:
+        yield staging
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    _replace_dir(staging, dst)
 
 
 def _replace_dir(src: Path, dst: Path) -> None:

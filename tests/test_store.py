@@ -156,3 +156,32 @@ def test_every_schema_documents_units_and_frames() -> None:
             else:
                 assert spec.columns and all(c.units and c.dtype for c in spec.columns)
         assert schema.name in schema_table(schema)
+
+
+def test_staged_dir_swaps_in_a_complete_output_and_replaces_the_old_one(tmp_path: Path) -> None:
+    from pipeline.store import staged_dir
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    (tmp_path / ".out.tmp").mkdir()  # a stale staging folder of a killed run
+    (tmp_path / ".out.tmp" / "stale.txt").write_text("stale")
+    with staged_dir(out) as tmp:
+        assert tmp == tmp_path / ".out.tmp" and list(tmp.iterdir()) == []
+        (tmp / "new.txt").write_text("new")
+        assert (out / "old.txt").read_text() == "old"  # the old output stays until the new one is complete
+    assert sorted(p.name for p in out.iterdir()) == ["new.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_staged_dir_leaves_the_old_output_when_the_body_fails(tmp_path: Path) -> None:
+    from pipeline.store import staged_dir
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with pytest.raises(RuntimeError, match="boom"), staged_dir(out) as tmp:
+        (tmp / "half.txt").write_text("half")
+        raise RuntimeError("boom")
+    assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
