@@ -23,6 +23,7 @@ stages:
       - pipeline/kitti/layout.py
       - pipeline/kitti/planes.py
       - pipeline/kitti/velodyne.py
+      - pipeline/store.py
       - stages/__init__.py
       - stages/config.py
       - stages/synthesize.py

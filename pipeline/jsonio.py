@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from pipeline.store import write_atomic
 
 
 def to_jsonable(value: Any) -> Any:
@@ -29,11 +30,7 @@ def to_jsonable(value: Any) -> Any:
 def write_json(path: str | Path, data: Any) -> None:
     """Write ``data`` as indented strict JSON (DVC's metrics readers reject NaN), creating parent dirs.
 
-    The text goes to a temporary file beside ``path`` that replaces it in one rename: a killed writer
-    leaves the previous file (or none), never a truncated one."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n"
-    tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, p)
+    The text goes to a temporary file beside ``path`` that replaces it in one rename
+    (:func:`pipeline.store.write_atomic`): a killed writer leaves the previous file (or none), never a
+    truncated one."""
+    write_atomic(Path(path), json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")

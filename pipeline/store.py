@@ -408,6 +408,74 @@ def staged_dir(dst: str | Path) -> Iterator[Path]:
     _replace_dir(staging, dst)
 
 
+@contextmanager
+def writer_dir(dst: str | Path) -> Iterator[Path]:
+    """Like :func:`staged_dir`, for a library function that writes a folder of plain files (not a zarr
+    store) and may run beside another writer of the same kind: the staging folder is named for this
+    process (``.<name>.tmp-<pid>`` beside ``dst``, as :class:`StoreWriter`'s), and the temporaries a
+    killed writer left (``.<name>.tmp-<pid>``, ``.<name>.old-<pid>``) are removed once their process is
+    gone. When the body returns, the staging folder replaces ``dst`` whole; when it raises, ``dst`` is
+    left as it was and the staging folder is removed::
+
+        with writer_dir(root) as tmp:
+            (tmp / "ImageSets").mkdir()
+    """
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(dst)
+    for old in dst.parent.glob(f".{dst.name}.old-*"):
+        try:
+            os.kill(int(old.name.rsplit("-", 1)[1]), 0)
+        except (ValueError, ProcessLookupError):
+            shutil.rmtree(old, ignore_errors=True)
+        except PermissionError:
+            pass  # a live process of another user
+    staging = dst.parent / f".{dst.name}.tmp-{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    try:
+        yield staging
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    _replace_dir(staging, dst)
+
+
+@contextmanager
+def staged_file(dst: str | Path, durable: bool = False) -> Iterator[Path]:
+    """Write the single file ``dst`` atomically: yields a temporary path beside it
+    (``.<name>.tmp-<pid>``, parent folders created) for the body to write; when the body returns, it
+    replaces ``dst`` in one rename, when it raises it is removed and ``dst`` is left as it was. So a
+    killed writer leaves the previous file (or none), never a truncated one. ``durable``: also fsync
+    the file before the rename and its folder after it (the rename survives a power cut)."""
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.tmp-{os.getpid()}")
+    try:
+        yield tmp
+        if durable:
+            _fsync(tmp, os.O_RDONLY)
+        os.replace(tmp, dst)
+    finally:
+        tmp.unlink(missing_ok=True)
+    if durable:
+        _fsync(dst.parent, os.O_RDONLY)
+
+
+def write_atomic(path: str | Path, data: bytes | str) -> None:
+    """Write ``data`` (text is UTF-8 encoded) to the file ``path`` through :func:`staged_file`."""
+    with staged_file(path) as tmp:
+        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+
+
+def _fsync(path: Path, flags: int) -> None:
+    fd = os.open(path, flags)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def _replace_dir(src: Path, dst: Path) -> None:
     """Move directory ``src`` to ``dst``, replacing an existing ``dst`` only once ``src`` is complete."""
     old = dst.parent / f".{dst.name}.old-{os.getpid()}"

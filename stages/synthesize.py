@@ -9,9 +9,9 @@ directory (DVC needs the declared output to exist) and the pipeline reads the re
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
+from pipeline.store import staged_dir
 from pipeline.synth.writer import synthesize
 from stages.config import DataConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
@@ -24,9 +24,8 @@ def main(argv: list[str] | None = None) -> None:
     profile = load_section(params, "profile", ProfileConfig)
     out = Path(paths.synthetic_root)
     if data.name != "synthetic":
-        shutil.rmtree(out, ignore_errors=True)
-        out.mkdir(parents=True)
-        (out / "NOT_USED.txt").write_text(f"data={data.name}: the pipeline reads {data.root}\n")
+        with staged_dir(out) as tmp:
+            (tmp / "NOT_USED.txt").write_text(f"data={data.name}: the pipeline reads {data.root}\n")
         print(f"data={data.name}: no synthetic data generated")
         return
     summary = synthesize(out, data.synth, workers=profile.workers, progress=True)

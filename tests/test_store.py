@@ -185,3 +185,51 @@ def test_staged_dir_leaves_the_old_output_when_the_body_fails(tmp_path: Path) ->
         raise RuntimeError("boom")
     assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_writer_dir_names_its_staging_for_the_process_and_removes_a_dead_writers(tmp_path: Path) -> None:
+    from pipeline.store import writer_dir
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    for stale in (".out.tmp-999999999", ".out.old-999999999"):  # left by a killed writer (no such process)
+        (tmp_path / stale).mkdir()
+    with writer_dir(out) as tmp:
+        assert tmp == tmp_path / f".out.tmp-{os.getpid()}" and list(tmp.iterdir()) == []
+        assert sorted(p.name for p in tmp_path.iterdir()) == [tmp.name, "out"]
+        (tmp / "new.txt").write_text("new")
+        assert (out / "old.txt").read_text() == "old"
+    assert sorted(p.name for p in out.iterdir()) == ["new.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    with pytest.raises(RuntimeError, match="boom"), writer_dir(out) as tmp:
+        (tmp / "half.txt").write_text("half")
+        raise RuntimeError("boom")
+    assert sorted(p.name for p in out.iterdir()) == ["new.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+@pytest.mark.parametrize("durable", [False, True])
+def test_staged_file_replaces_the_file_only_when_complete(tmp_path: Path, durable: bool) -> None:
+    from pipeline.store import staged_file
+
+    path = tmp_path / "sub" / "a.bin"
+    with staged_file(path, durable=durable) as tmp:
+        assert tmp.parent == path.parent and tmp.name == f".a.bin.tmp-{os.getpid()}"
+        tmp.write_bytes(b"one")
+    assert path.read_bytes() == b"one"
+    with pytest.raises(RuntimeError, match="boom"), staged_file(path, durable=durable) as tmp:
+        tmp.write_bytes(b"tw")
+        raise RuntimeError("boom")
+    assert path.read_bytes() == b"one"  # the previous file, not the half-written one
+    assert sorted(p.name for p in path.parent.iterdir()) == ["a.bin"]
+
+
+def test_write_atomic_writes_text_and_bytes(tmp_path: Path) -> None:
+    from pipeline.store import write_atomic
+
+    write_atomic(tmp_path / "t.txt", "h\u00e9\n")
+    assert (tmp_path / "t.txt").read_bytes() == "h\u00e9\n".encode()
+    write_atomic(tmp_path / "t.txt", b"\x00\x01")
+    assert (tmp_path / "t.txt").read_bytes() == b"\x00\x01"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.txt"]

@@ -31,7 +31,7 @@ from pipeline.kitti.calib import Calibration
 from pipeline.kitti.layout import SPLIT_DIRS, KittiRoot, write_split
 from pipeline.kitti.planes import write_plane
 from pipeline.kitti.velodyne import write_velodyne
-from pipeline.store import CLOUDS, FRAMES, StoreError, StoreReader
+from pipeline.store import CLOUDS, FRAMES, StoreError, StoreReader, writer_dir
 
 FILE_MODES = ("hardlink", "symlink", "copy")
 
@@ -69,12 +69,9 @@ def export_clouds(clouds: str | Path, frames: str | Path, kitti_root: str | Path
     cstore = StoreReader(clouds, CLOUDS)
     fstore = StoreReader(frames, FRAMES)
     src = KittiRoot(kitti_root)
-    out = Path(out)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    dst = KittiRoot(tmp)
     summary: dict[str, Any] = {}
-    try:
+    with writer_dir(out) as tmp:
+        dst = KittiRoot(tmp)
         for split in cstore.splits:
             cs, fs = cstore.split(split), fstore.split(split)
             if cs.frame_ids != fs.frame_ids:
@@ -99,12 +96,4 @@ def export_clouds(clouds: str | Path, frames: str | Path, kitti_root: str | Path
             summary[split] = {"frames": len(cs.frame_ids), "points": points}
         if "train" in cstore.splits and "val" in cstore.splits:
             write_split(dst.split_file("trainval"), cstore.split_ids["train"] + cstore.split_ids["val"])
-        old = out.parent / f".{out.name}.old-{os.getpid()}"
-        if out.exists():
-            os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return summary

@@ -27,7 +27,6 @@ fixed timestamps), so the same results give the same bytes and the same DVC hash
 from __future__ import annotations
 
 import math
-import os
 import zipfile
 from collections import Counter
 from collections.abc import Mapping, Sequence
@@ -38,6 +37,7 @@ import numpy as np
 
 from pipeline.kitti.errors import KittiFormatError
 from pipeline.kitti.labels import CLASSES, read_labels
+from pipeline.store import staged_file
 
 KITTI_TEST_FRAMES = 7518  # images of KITTI object's testing split
 CLIP_TOLERANCE_PX = 1.0  # see the module docstring
@@ -140,17 +140,10 @@ def write_submission(result_dir: str | Path, out: str | Path, frame_ids: Sequenc
     Nothing is written when validation fails; an existing ``out`` is replaced only by a complete archive.
     """
     summary = validate_results(result_dir, frame_ids, image_shapes, expected_frames, tolerance)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    try:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-            for frame in sorted(frame_ids):
-                info = zipfile.ZipInfo(f"{frame}.txt", date_time=_ZIP_DATE)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = 0o644 << 16
-                archive.writestr(info, result_path(result_dir, frame).read_bytes())
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with staged_file(out) as tmp, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for frame in sorted(frame_ids):
+            info = zipfile.ZipInfo(f"{frame}.txt", date_time=_ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            archive.writestr(info, result_path(result_dir, frame).read_bytes())
     return summary

@@ -16,8 +16,6 @@ replaces ``root`` only once complete, so an interrupted run never leaves a parti
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
-import shutil
 import time
 from collections import Counter
 from pathlib import Path
@@ -31,6 +29,7 @@ from pipeline.kitti.labels import write_labels
 from pipeline.kitti.layout import KittiRoot, write_split
 from pipeline.kitti.planes import write_plane
 from pipeline.kitti.velodyne import write_velodyne
+from pipeline.store import writer_dir
 from pipeline.synth.config import SynthConfig
 from pipeline.synth.frame import render_frame
 from pipeline.synth.labels import DIFFICULTIES, difficulty
@@ -88,13 +87,8 @@ def synthesize(root: str | Path, config: SynthConfig, workers: int = 1, progress
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    root = Path(root)
-    root.parent.mkdir(parents=True, exist_ok=True)
-    for stale in (*root.parent.glob(f".{root.name}.tmp-*"), *root.parent.glob(f".{root.name}.old-*")):
-        shutil.rmtree(stale, ignore_errors=True)  # left by a killed run (one writer per root at a time)
-    tmp = root.parent / f".{root.name}.tmp-{os.getpid()}"
     start = time.perf_counter()
-    try:
+    with writer_dir(root) as tmp:  # temporaries of a killed run are removed, the old dataset replaced at the end
         kroot = KittiRoot(tmp)
         kroot.make_dirs("training", extras=("planes", "semantic"))
         if config.n_test:
@@ -106,10 +100,6 @@ def synthesize(root: str | Path, config: SynthConfig, workers: int = 1, progress
         write_split(kroot.split_file("trainval"), frames)
         if config.n_test:
             write_split(kroot.split_file("test"), [f"{i:06d}" for i in range(config.n_test)])
-        _replace(tmp, root)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return _summary(config, results, time.perf_counter() - start, workers)
 
 
@@ -135,16 +125,6 @@ def _render_all(jobs: list[_Job], workers: int, progress: bool) -> list[dict[str
     if bar is not None:
         bar.close()
     return results
-
-
-def _replace(tmp: Path, root: Path) -> None:
-    """Move the finished ``tmp`` tree to ``root``, removing any previous dataset only afterwards."""
-    old = root.parent / f".{root.name}.old-{os.getpid()}"
-    if root.exists():
-        root.rename(old)
-    tmp.rename(root)
-    if old.exists():
-        shutil.rmtree(old)
 
 
 def _summary(config: SynthConfig, results: list[dict[str, Any]], seconds: float, workers: int) -> dict[str, Any]:

@@ -33,7 +33,6 @@ raises :class:`~pipeline.train.errors.CheckpointError` naming the file and leave
 from __future__ import annotations
 
 import json
-import os
 import pickle
 import zipfile
 from collections.abc import Mapping
@@ -43,6 +42,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from pipeline.store import staged_file
 from pipeline.train.errors import CheckpointError
 
 CHECKPOINT_FORMAT = "cg-stereo-train-checkpoint"
@@ -53,23 +53,8 @@ _MAX_LISTED = 8  # keys named in an error message before "... and N more"
 
 def atomic_torch_save(obj: Any, path: Path) -> None:
     """``torch.save(obj)`` to ``path`` through a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fobj:
-            torch.save(obj, fobj)
-            fobj.flush()
-            os.fsync(fobj.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)  # make the rename itself durable
-    finally:
-        os.close(dir_fd)
+    with staged_file(path, durable=True) as tmp, open(tmp, "wb") as fobj:  # fsync'd file and rename
+        torch.save(obj, fobj)
 
 
 def read_archive(path: Path, expected_format: str | None = None) -> dict[str, Any]:
