@@ -164,6 +164,7 @@ stages:
         - pipeline/stereo/losses.py
         - pipeline/stereo/model.py
         - pipeline/stereo/persist.py
+        - pipeline/stereo/training.py
         - pipeline/stereo/training_data.py
         - pipeline/store.py
         - pipeline/synth/__init__.py

@@ -17,37 +17,12 @@ re-launches itself under torchrun (DistributedDataParallel).
 from __future__ import annotations
 
 import dataclasses
-import shutil
-import sys
-import time
-from dataclasses import replace
-from functools import partial
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
-from tqdm import tqdm
-
-from pipeline.eval.stereo import StereoEvaluator
-from pipeline.geometry.frames import disparity_to_depth, focal_length, stereo_baseline
-from pipeline.stereo import HD3Stereo, StereoNetConfig, load_hd3_checkpoint, read_hd3_checkpoint, stereo_loss
-from pipeline.stereo.inference import predict_disparity
-from pipeline.stereo.persist import save_stereo_model
-from pipeline.stereo.training_data import StereoFrameSet, augment_sample
-from pipeline.store import FRAMES, StoreReader
-from pipeline.train import (
-    MetricLogger,
-    StepInfo,
-    TrainSchedule,
-    derive_seed,
-    distributed_context,
-    fit,
-    is_main_process,
-    run_maybe_distributed,
-    seed_everything,
-)
-from pipeline.train.loop import CHECKPOINT_NAME
+from pipeline.stereo.model import StereoNetConfig
+from pipeline.stereo.training import LossFn, StereoValidation, make_loss, train_stereo
+from pipeline.train import TrainSchedule, run_maybe_distributed
 from stages.config import (
     ParamsError,
     PathsConfig,
@@ -61,12 +36,6 @@ from stages.config import (
     read_seed,
     stage_parser,
 )
-
-#: Prefix of the per-epoch validation metrics in the training logs. They use the *completed* depth
-#: GT on the first ``profile.stereo.val_frames`` val frames, unlike data/metrics/stereo.json (sparse
-#: LiDAR GT on every val frame), hence their own name.
-VAL_PREFIX = "val_dense/"
-STREAM_SPLIT_PHASE = 21  # seed stream of the split phase after shared epochs (its own batch order)
 
 
 def decoded_levels(train: StereoTrainConfig) -> slice:
@@ -89,110 +58,18 @@ def net_config(stereo: StereoConfig, train: StereoTrainConfig) -> StereoNetConfi
     )  # fmt: skip
 
 
-def make_loss(stereo: StereoConfig, levels: slice = slice(None)) -> Any:
-    """The training loss; ``levels`` (:func:`decoded_levels`) picks the level weights of the decoded levels."""
-    loss_cfg = stereo.loss
-    level_weights = list(loss_cfg.level_weights[levels])
-
-    def loss_fn(model: torch.nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
-        out = model(batch["left"], batch["right"], batch["fg"])
-        valid = batch["disparity"] > 0
-        lam = loss_cfg.lambda_fg
-        if lam is None:  # uniform over valid pixels: weight the two terms by their pixel shares
-            lam = float((batch["fg"] * valid).sum() / valid.sum().clamp(min=1))
-        return stereo_loss(out, batch["disparity"], batch["fg"], lambda_fg=lam, alpha=loss_cfg.alpha,
-                           focal_u=batch["focal_u"], baseline=batch["baseline"], P2=batch["P2"],
-                           level_weights=level_weights, pc_beta=loss_cfg.pc_beta,
-                           decomposition=loss_cfg.decomposition,  # type: ignore[arg-type]
-                           fg_depth_weight=loss_cfg.fg_depth_weight)  # fmt: skip
-
-    return loss_fn
+def loss_function(stereo: StereoConfig, train: StereoTrainConfig) -> LossFn:
+    """The training loss of the stereo group, with the level weights of the decoded levels."""
+    loss = stereo.loss
+    return make_loss(level_weights=loss.level_weights[decoded_levels(train)], lambda_fg=loss.lambda_fg,
+                     alpha=loss.alpha, pc_beta=loss.pc_beta, decomposition=loss.decomposition,
+                     fg_depth_weight=loss.fg_depth_weight)  # fmt: skip
 
 
-def make_validation(val: StereoFrameSet, far_depth: float, level_frames: int = 0, progress: Any = None,
-                    d1_abs_px: float = 3.0, d1_rel: float = 0.05) -> Any:  # fmt: skip
-    """Per-epoch validation on ``val`` against its completed-depth GT: ``epe``, ``d1``, ``absrel_fg``,
-    ``absrel_fg_far``, and for the first ``level_frames`` frames the EPE of every pyramid level's
-    composed disparity (``level{l}_epe``, full resolution), the diagnostic of which levels learn.
-    ``progress(epoch, metrics)`` is called with the result (the stage's epoch line)."""
-
-    def val_fn(model: torch.nn.Module, epoch: int) -> dict[str, float]:
-        device = next(model.parameters()).device
-        ev = StereoEvaluator(far_depth=far_depth, d1_abs_px=d1_abs_px, d1_rel=d1_rel)
-        level_err: dict[int, list[float]] = {}
-        for i in range(len(val)):
-            s = val[i]
-            disp, conf, _, levels = predict_disparity(model, s["left"], s["right"], s["fg"], device,  # type: ignore[arg-type]
-                                                      return_levels=True)  # fmt: skip
-            fu, b = focal_length(s["calib"])[0], stereo_baseline(s["calib"])
-            gt_depth = disparity_to_depth(s["disparity"], fu, b)  # the completed GT, as disparity was made
-            ev.add(disp, conf, gt_depth, s["fg"], fu, b)
-            if i < level_frames:
-                ok = s["disparity"] > 0
-                for lvl, d in enumerate(levels):
-                    level_err.setdefault(lvl, []).extend(np.abs(d[ok] - s["disparity"][ok]).tolist())
-        r = ev.result()
-        out = {"epe": r["epe"], "d1": r["d1"], "epe_fg": r["epe_subsets"]["fg"], "d1_fg": r["d1_subsets"]["fg"],
-               "absrel_fg": r["absrel"]["fg"], "absrel_fg_far": r["absrel"]["fg_far"],
-               "spearman_fg": r["confidence"]["spearman"]}  # fmt: skip
-        out.update({f"level{lvl}_epe": float(np.mean(e)) for lvl, e in level_err.items() if e})
-        if progress is not None:
-            progress(epoch, out)
-        return out
-
-    return val_fn
-
-
-class EpochReporter:
-    """Training progress: a tqdm bar over steps on a terminal, and one plain line per epoch (step,
-    mean train loss, validation EPE, elapsed and estimated remaining time) for logs in any case."""
-
-    def __init__(self, total_steps: int, epochs: int, stream: Any = None, label: str = "") -> None:
-        self.total_steps, self.epochs = total_steps, epochs
-        self.stream = stream if stream is not None else sys.stderr
-        self.start = time.perf_counter()
-        self.first_step: int | None = None
-        self.step = 0
-        self.losses: list[float] = []
-        tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.label = label
-        self.bar = tqdm(total=total_steps, desc=f"train_stereo {label}".rstrip(), unit="step", disable=not tty,
-                        file=self.stream)  # fmt: skip
-
-    def on_step(self, info: StepInfo) -> None:
-        if self.first_step is None:
-            self.first_step = info.step - 1
-            self.bar.update(self.first_step)
-        self.step = info.step
-        self.losses.append(info.losses["total"])
-        self.bar.update(1)
-        self.bar.set_postfix(loss=f"{info.losses['total']:.3f}", lr=f"{info.lr:.2e}")
-
-    def on_epoch(self, epoch: int, metrics: dict[str, float]) -> None:
-        elapsed = time.perf_counter() - self.start
-        done = self.step - (self.first_step or 0)
-        left = elapsed / done * (self.total_steps - self.step) if done else float("nan")
-        loss = float(np.mean(self.losses)) if self.losses else float("nan")
-        self.losses = []
-        line = (f"{self.label + ' ' if self.label else ''}epoch {epoch + 1}/{self.epochs}  step {self.step}/{self.total_steps}  loss {loss:.4f}  "
-                f"{VAL_PREFIX}epe {metrics.get('epe', float('nan')):.3f} px  "
-                f"{VAL_PREFIX}epe_fg {metrics.get('epe_fg', float('nan')):.3f} px  "
-                f"elapsed {elapsed:.0f} s  left ~{left:.0f} s")  # fmt: skip
-        levels = [f"{metrics[k]:.2f}" for k in sorted(metrics) if k.startswith("level")]
-        if levels:
-            line += "  level EPE " + "/".join(levels)
-        if self.bar.disable:
-            print(line, file=self.stream, flush=True)
-        else:
-            self.bar.write(line, file=self.stream)
-
-    def close(self) -> None:
-        self.bar.close()
-
-
-def _schedule(tcfg: StereoTrainConfig, epochs: int, seed: int) -> TrainSchedule:
+def schedule(tcfg: StereoTrainConfig, seed: int) -> TrainSchedule:
+    """The whole run's schedule (``profile.stereo``); each phase takes its share of the epochs."""
     return TrainSchedule(
-        epochs=epochs, batch_size=tcfg.batch_size, lr=tcfg.lr, milestones=tuple(tcfg.milestones),
+        epochs=tcfg.epochs, batch_size=tcfg.batch_size, lr=tcfg.lr, milestones=tuple(tcfg.milestones),
         gamma=tcfg.gamma, checkpoint_every=tcfg.checkpoint_every, log_every=tcfg.log_every,
         num_workers=tcfg.num_workers, seed=seed, grad_clip=tcfg.grad_clip, ema_decay=tcfg.ema_decay,
         drop_last=True, warmup_steps=tcfg.warmup_steps, lr_schedule=tcfg.lr_schedule,
@@ -217,70 +94,21 @@ def train(group: str, params: dict[str, Any]) -> None:
     classes = read_class_group(params, group)
     seed = read_seed(params)
     tcfg = profile.stereo
-    seed_everything(seed)
     config = net_config(stereo, tcfg)
-    shared_epochs, split_epochs = phase_epochs(config, tcfg)
-    # with shared epochs, phase 1 trains this single-decoder model and phase 2 the split one from it
-    model = HD3Stereo(replace(config, split=False) if shared_epochs else config)
-    if stereo.init_checkpoint:
-        load_hd3_checkpoint(model, read_hd3_checkpoint(stereo.init_checkpoint))
-    if stereo.sync_split_decoders:
-        model.sync_split_decoders()
-    train_set = StereoFrameSet(paths.frames, paths.depth_gt, paths.masks_gt, "train", classes)
-    n_val = len(StereoFrameSet(paths.frames, paths.depth_gt, paths.masks_gt, "val", classes))
-    val_set = StereoFrameSet(paths.frames, paths.depth_gt, paths.masks_gt, "val", classes,
-                             indices=list(range(min(tcfg.val_frames, n_val))))  # fmt: skip
-    ckpt_dir = Path(paths.checkpoints_dir) / f"stereo_{group}"
-    run_key = {"group": group, "classes": classes, "stereo": dataclasses.asdict(stereo),
-               "profile": dataclasses.asdict(tcfg), "far_depth": ev.far_depth,
-               "train_frames": StoreReader(paths.frames, FRAMES).split("train").frame_ids}  # fmt: skip
-    main = is_main_process()
-    steps_per_epoch = len(train_set) // tcfg.batch_size
-    loss_fn = make_loss(stereo, decoded_levels(tcfg))
-    log_dir = Path(paths.logs_dir) / f"stereo_{group}"
-
-    def run_phase(net: HD3Stereo, epochs: int, phase: str, phase_seed: int, ckpt: Path, offset: tuple[int, int],
-                  log: bool = True) -> Any:  # fmt: skip
-        reporter = EpochReporter(epochs * steps_per_epoch, epochs, label=phase) if main else None
-        try:
-            return fit(
-                net, train_set, loss_fn, _schedule(tcfg, epochs, phase_seed), ckpt,
-                logger=MetricLogger(log_dir, step_offset=offset[0], epoch_offset=offset[1]) if main and log else None,
-                val_fn=make_validation(val_set, ev.far_depth, tcfg.level_diagnostic_frames,
-                                       reporter.on_epoch if reporter else None, ev.d1_abs_px, ev.d1_rel),
-                augment=partial(augment_sample, crop=(tcfg.crop[0], tcfg.crop[1]), swap_flip=tcfg.swap_flip),
-                device=tcfg.device, run_key={**run_key, "phase": phase},
-                restart_on_mismatch=True, on_step=reporter.on_step if reporter else None, val_prefix=VAL_PREFIX,
-            )  # fmt: skip
-        finally:
-            if reporter is not None:
-                reporter.close()
-
-    history: list[dict[str, Any]] = []
-    steps = 0
-    with distributed_context(tcfg.device):  # both phases in one process group under torchrun
-        if shared_epochs:
-            # once the split phase has a checkpoint the shared one is complete: restoring it must not cut
-            # the split phase's rows from the log
-            split_started = (ckpt_dir / "split" / CHECKPOINT_NAME).exists()
-            first = run_phase(model, shared_epochs, "shared", seed, ckpt_dir / "shared", (0, 0), log=not split_started)
-            model = HD3Stereo(config)
-            model.load_shared_decoder(first.model)  # type: ignore[arg-type]
-            history += [{**h, "phase": "shared"} for h in first.history]
-            steps = first.step
-            result = run_phase(model, split_epochs, "split", derive_seed(seed, STREAM_SPLIT_PHASE), ckpt_dir / "split",
-                               (steps, shared_epochs))  # fmt: skip
-            history += [{**h, "epoch": h["epoch"] + shared_epochs, "step": h["step"] + steps, "phase": "split"}
-                        for h in result.history]  # fmt: skip
-        else:
-            result = run_phase(model, split_epochs, "split" if config.split else "single", seed, ckpt_dir, (0, 0))
-            history += result.history
-        steps += result.step
-    if main:
-        save_stereo_model(Path(paths.stereo_models) / f"{group}.pt", result.model, config,  # type: ignore[arg-type]
-                          {"group": group, "classes": classes, "steps": steps, "shared_epochs": shared_epochs,
-                           "history": history})  # fmt: skip
-        shutil.rmtree(ckpt_dir, ignore_errors=True)
+    shared_epochs, _ = phase_epochs(config, tcfg)
+    train_stereo(
+        config, schedule(tcfg, seed), loss_function(stereo, tcfg),
+        frames=paths.frames, depth_gt=paths.depth_gt, masks_gt=paths.masks_gt, classes=classes,
+        validation=StereoValidation(frames=tcfg.val_frames, far_depth=ev.far_depth, d1_abs_px=ev.d1_abs_px,
+                                    d1_rel=ev.d1_rel, level_frames=tcfg.level_diagnostic_frames),
+        crop=(tcfg.crop[0], tcfg.crop[1]), swap_flip=tcfg.swap_flip, device=tcfg.device, shared_epochs=shared_epochs,
+        checkpoint_dir=Path(paths.checkpoints_dir) / f"stereo_{group}", log_dir=Path(paths.logs_dir) / f"stereo_{group}",
+        model_path=Path(paths.stereo_models) / f"{group}.pt",
+        run_key={"group": group, "classes": classes, "stereo": dataclasses.asdict(stereo),
+                 "profile": dataclasses.asdict(tcfg), "far_depth": ev.far_depth},
+        meta={"group": group, "classes": classes},
+        init_checkpoint=stereo.init_checkpoint, sync_split_decoders=stereo.sync_split_decoders,
+    )  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,7 +3,9 @@
 Modules: ``backbone`` (DLA-34 + IDA-up pyramid), ``correlation`` (1-D cost volume, warping),
 ``decoder`` (HDA density decoder), ``density`` (decoding, confidence, GT densities), ``model``
 (:class:`HD3Stereo`, :class:`StereoNetConfig`), ``losses`` (targets, KL and point-cloud losses),
-``checkpoint`` (published HD3 weights), ``images`` (normalisation, padding to 64).
+``checkpoint`` (published HD3 weights), ``images`` (normalisation, padding to 64), ``training``
+(loss, per-epoch validation, progress lines, the training run), ``run`` (inference over stores, its
+shards and their merge, the scores).
 
 Typical use::
 

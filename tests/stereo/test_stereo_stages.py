@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+import pipeline.stereo.run as stereo_run
 import stages.infer_stereo as infer_stage
 from pipeline.stereo import HD3Stereo
 from pipeline.stereo.persist import save_stereo_model
@@ -93,7 +94,7 @@ def test_failed_run_leaves_the_previous_output_intact(in_project: Path, monkeypa
     def dies_mid_way(*args, **kwargs):  # type: ignore[no-untyped-def]
         raise KeyboardInterrupt("killed")  # the run dies while inferring, before any store is complete
 
-    monkeypatch.setattr(infer_stage, "infer_store", dies_mid_way)
+    monkeypatch.setattr(stereo_run, "infer_store", dies_mid_way)  # the library runner the stage calls
     with pytest.raises(KeyboardInterrupt):
         infer_stage.main(["--params", "params.yaml"])
     assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
@@ -178,6 +179,8 @@ def test_shared_epochs_run_killed_in_the_split_phase_resumes_to_the_same_model(
     checkpoint, the split phase from its last one."""
     import torch
 
+    import pipeline.stereo.training as training
+    from pipeline.train import StepInfo
     from stages import train_stereo
 
     def params_for(name: str) -> dict:
@@ -189,14 +192,14 @@ def test_shared_epochs_run_killed_in_the_split_phase_resumes_to_the_same_model(
         return params
 
     train_stereo.train("car", params_for("clean"))
-    real_fit, calls = train_stereo.fit, []
+    real_fit, calls = training.fit, []
 
     def dying_fit(*args: object, **kwargs: object) -> object:
         calls.append(1)
         if len(calls) == 2:  # the split phase: die after its first epoch's checkpoint
             inner = kwargs["on_step"]
 
-            def on_step(info: train_stereo.StepInfo) -> None:
+            def on_step(info: StepInfo) -> None:
                 inner(info)  # type: ignore[operator]
                 if info.step == 2:
                     raise RuntimeError("killed")
@@ -204,12 +207,12 @@ def test_shared_epochs_run_killed_in_the_split_phase_resumes_to_the_same_model(
             kwargs["on_step"] = on_step
         return real_fit(*args, **kwargs)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(train_stereo, "fit", dying_fit)
+    monkeypatch.setattr(training, "fit", dying_fit)
     with pytest.raises(RuntimeError, match="killed"):
         train_stereo.train("car", params_for("resumed"))
     assert (in_project / "resume_ckpt/stereo_car/shared/last.pt").is_file()
     assert (in_project / "resume_ckpt/stereo_car/split/last.pt").is_file()
-    monkeypatch.setattr(train_stereo, "fit", real_fit)
+    monkeypatch.setattr(training, "fit", real_fit)
     train_stereo.train("car", params_for("resumed"))
     a = torch.load(in_project / "clean/models/car.pt", weights_only=False)
     b = torch.load(in_project / "resumed/models/car.pt", weights_only=False)

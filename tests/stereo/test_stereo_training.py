@@ -15,11 +15,12 @@ import yaml
 
 from pipeline.stereo import HD3Stereo
 from pipeline.stereo.images import normalize_images
+from pipeline.stereo.training import EpochReporter, make_loss
 from pipeline.train import TrainSchedule, fit, seed_everything
 from pipeline.train.loop import StepInfo
 from stages.compose_params import compose
 from stages.config import StereoConfig, StereoTrainConfig, load_section
-from stages.train_stereo import EpochReporter, decoded_levels, make_loss, net_config
+from stages.train_stereo import decoded_levels, loss_function, net_config
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -47,7 +48,10 @@ def test_a_few_tiny_steps_lower_the_val_loss(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     train = [_sample(rng) for _ in range(4)]
     val = torch.utils.data.default_collate([_sample(np.random.default_rng(99)) for _ in range(2)])
-    loss_fn = make_loss(stereo, decoded_levels(tcfg))
+    loss = stereo.loss
+    loss_fn = make_loss(level_weights=loss.level_weights[decoded_levels(tcfg)], lambda_fg=loss.lambda_fg,
+                        alpha=loss.alpha, pc_beta=loss.pc_beta, decomposition=loss.decomposition,
+                        fg_depth_weight=loss.fg_depth_weight)  # fmt: skip
 
     def val_loss(m: torch.nn.Module) -> float:
         m.eval()
@@ -155,6 +159,6 @@ def test_make_loss_reads_the_foreground_depth_weight() -> None:
     for p in (0.0, 0.5):
         variant = replace(stereo, loss=replace(stereo.loss, fg_depth_weight=p))
         with torch.no_grad():
-            terms[p] = make_loss(variant, decoded_levels(tcfg))(model, batch)
+            terms[p] = loss_function(variant, tcfg)(model, batch)  # the stage's loss of the stereo group
     torch.testing.assert_close(terms[0.0]["bg"], terms[0.5]["bg"])
     assert abs(float(terms[0.0]["fg"] - terms[0.5]["fg"])) > 1e-5
