@@ -52,7 +52,8 @@ _MAX_LISTED = 8  # keys named in an error message before "... and N more"
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:
-    """``torch.save(obj)`` to ``path`` through a temporary file and ``os.replace``."""
+    """``torch.save(obj)`` to ``path`` through a temporary file, fsync'd and renamed over it
+    (:func:`pipeline.store.staged_file`)."""
     with staged_file(path, durable=True) as tmp, open(tmp, "wb") as fobj:  # fsync'd file and rename
         torch.save(obj, fobj)
 
