@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
-import sys
-import time
 from dataclasses import replace
 from functools import partial
 from pathlib import Path
@@ -27,10 +25,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from pipeline.eval.stereo import StereoEvaluator
 from pipeline.geometry.frames import disparity_to_depth, focal_length, stereo_baseline
+from pipeline.progress import EpochLog
 from pipeline.stereo import HD3Stereo, StereoNetConfig, load_hd3_checkpoint, read_hd3_checkpoint, stereo_loss
 from pipeline.stereo.inference import predict_disparity
 from pipeline.stereo.persist import save_stereo_model
@@ -38,7 +36,6 @@ from pipeline.stereo.training_data import StereoFrameSet, augment_sample
 from pipeline.store import FRAMES, StoreReader
 from pipeline.train import (
     MetricLogger,
-    StepInfo,
     TrainSchedule,
     derive_seed,
     distributed_context,
@@ -143,37 +140,15 @@ def make_validation(val: StereoFrameSet, far_depth: float, level_frames: int = 0
     return val_fn
 
 
-class EpochReporter:
-    """Training progress: a tqdm bar over steps on a terminal, and one plain line per epoch (step,
-    mean train loss, validation EPE, elapsed and estimated remaining time) for logs in any case."""
+class EpochReporter(EpochLog):
+    """train_stereo's epoch line (:class:`~pipeline.progress.EpochLog`, what fit prints on rank 0):
+    step, mean train loss, validation EPE in px, elapsed and estimated remaining time, each level's EPE."""
 
-    def __init__(self, total_steps: int, epochs: int, stream: Any = None, label: str = "") -> None:
-        self.total_steps, self.epochs = total_steps, epochs
-        self.stream = stream if stream is not None else sys.stderr
-        self.start = time.perf_counter()
-        self.first_step: int | None = None
-        self.step = 0
-        self.losses: list[float] = []
-        tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.label = label
-        self.bar = tqdm(total=total_steps, desc=f"train_stereo {label}".rstrip(), unit="step", disable=not tty,
-                        file=self.stream)  # fmt: skip
+    def __init__(self, total_steps: int, epochs: int, stream: Any = None, label: str = "",
+                 start_step: int | None = None) -> None:  # fmt: skip
+        super().__init__(total_steps, epochs, label=label, stream=stream, start_step=start_step)
 
-    def on_step(self, info: StepInfo) -> None:
-        if self.first_step is None:
-            self.first_step = info.step - 1
-            self.bar.update(self.first_step)
-        self.step = info.step
-        self.losses.append(info.losses["total"])
-        self.bar.update(1)
-        self.bar.set_postfix(loss=f"{info.losses['total']:.3f}", lr=f"{info.lr:.2e}")
-
-    def on_epoch(self, epoch: int, metrics: dict[str, float]) -> None:
-        elapsed = time.perf_counter() - self.start
-        done = self.step - (self.first_step or 0)
-        left = elapsed / done * (self.total_steps - self.step) if done else float("nan")
-        loss = float(np.mean(self.losses)) if self.losses else float("nan")
-        self.losses = []
+    def format_line(self, epoch: int, loss: float, metrics: Any, elapsed: float, left: float) -> str:
         line = (f"{self.label + ' ' if self.label else ''}epoch {epoch + 1}/{self.epochs}  step {self.step}/{self.total_steps}  loss {loss:.4f}  "
                 f"{VAL_PREFIX}epe {metrics.get('epe', float('nan')):.3f} px  "
                 f"{VAL_PREFIX}epe_fg {metrics.get('epe_fg', float('nan')):.3f} px  "
@@ -181,13 +156,7 @@ class EpochReporter:
         levels = [f"{metrics[k]:.2f}" for k in sorted(metrics) if k.startswith("level")]
         if levels:
             line += "  level EPE " + "/".join(levels)
-        if self.bar.disable:
-            print(line, file=self.stream, flush=True)
-        else:
-            self.bar.write(line, file=self.stream)
-
-    def close(self) -> None:
-        self.bar.close()
+        return line
 
 
 def _schedule(tcfg: StereoTrainConfig, epochs: int, seed: int) -> TrainSchedule:
@@ -235,26 +204,20 @@ def train(group: str, params: dict[str, Any]) -> None:
                "profile": dataclasses.asdict(tcfg), "far_depth": ev.far_depth,
                "train_frames": StoreReader(paths.frames, FRAMES).split("train").frame_ids}  # fmt: skip
     main = is_main_process()
-    steps_per_epoch = len(train_set) // tcfg.batch_size
     loss_fn = make_loss(stereo, decoded_levels(tcfg))
     log_dir = Path(paths.logs_dir) / f"stereo_{group}"
 
     def run_phase(net: HD3Stereo, epochs: int, phase: str, phase_seed: int, ckpt: Path, offset: tuple[int, int],
                   log: bool = True) -> Any:  # fmt: skip
-        reporter = EpochReporter(epochs * steps_per_epoch, epochs, label=phase) if main else None
-        try:
-            return fit(
-                net, train_set, loss_fn, _schedule(tcfg, epochs, phase_seed), ckpt,
-                logger=MetricLogger(log_dir, step_offset=offset[0], epoch_offset=offset[1]) if main and log else None,
-                val_fn=make_validation(val_set, ev.far_depth, tcfg.level_diagnostic_frames,
-                                       reporter.on_epoch if reporter else None, ev.d1_abs_px, ev.d1_rel),
-                augment=partial(augment_sample, crop=(tcfg.crop[0], tcfg.crop[1]), swap_flip=tcfg.swap_flip),
-                device=tcfg.device, run_key={**run_key, "phase": phase},
-                restart_on_mismatch=True, on_step=reporter.on_step if reporter else None, val_prefix=VAL_PREFIX,
-            )  # fmt: skip
-        finally:
-            if reporter is not None:
-                reporter.close()
+        return fit(
+            net, train_set, loss_fn, _schedule(tcfg, epochs, phase_seed), ckpt,
+            logger=MetricLogger(log_dir, step_offset=offset[0], epoch_offset=offset[1]) if main and log else None,
+            val_fn=make_validation(val_set, ev.far_depth, tcfg.level_diagnostic_frames,
+                                   None, ev.d1_abs_px, ev.d1_rel),
+            augment=partial(augment_sample, crop=(tcfg.crop[0], tcfg.crop[1]), swap_flip=tcfg.swap_flip),
+            device=tcfg.device, run_key={**run_key, "phase": phase},
+            restart_on_mismatch=True, val_prefix=VAL_PREFIX, report=partial(EpochReporter, label=phase),
+        )  # fmt: skip
 
     history: list[dict[str, Any]] = []
     steps = 0

@@ -26,6 +26,7 @@ import math
 import warnings
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,7 @@ from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import Dataset
 
+from pipeline.progress import EpochLog
 from pipeline.train.checkpoint import (
     CHECKPOINT_FORMAT,
     FORMAT_VERSION,
@@ -48,6 +50,7 @@ from pipeline.train.live import MetricLogger
 from pipeline.train.seeding import STREAM_STEP, STREAM_VAL, derive_seed, deterministic_mode, seed_everything
 
 LossFn = Callable[[nn.Module, Any], Mapping[str, torch.Tensor | float]]
+Report = str | Callable[..., EpochLog] | None  # fit's epoch lines: a label, a factory, or None (silent)
 ValFn = Callable[[nn.Module, int], Mapping[str, float]]
 OptimizerFactory = Callable[[list[nn.Parameter], float], torch.optim.Optimizer]
 CHECKPOINT_NAME = "last.pt"
@@ -198,6 +201,7 @@ class _Run:
     progress: _Progress = field(default_factory=_Progress)
     history: list[dict[str, float]] = field(default_factory=list)
     saved_log: dict[str, str] | None = None  # the log folder's files when the resumed checkpoint was written
+    reporter: EpochLog | None = None  # the epoch lines, on rank 0
 
 
 def move_to(obj: Any, device: torch.device) -> Any:
@@ -357,8 +361,11 @@ def _train_epoch(
             p.window_sums, p.window_count = {}, 0
         if s.checkpoint_every and p.step % s.checkpoint_every == 0 and p.position < sampler.num_batches:
             _save(run)  # the epoch's last batch is saved by _end_epoch instead
+        info = StepInfo(p.step, p.epoch, p.position, values, lr)
+        if run.reporter is not None:
+            run.reporter.on_step(info)
         if on_step is not None:
-            on_step(StepInfo(p.step, p.epoch, p.position, values, lr))
+            on_step(info)
 
 
 def _end_epoch(run: _Run, val_fn: ValFn | None) -> None:
@@ -382,6 +389,9 @@ def _end_epoch(run: _Run, val_fn: ValFn | None) -> None:
             run.model.train()
         record.update(broadcast_from_main(metrics, run.ctx))
     run.history.append(record)
+    if run.reporter is not None:
+        val = {k.removeprefix(run.val_prefix): v for k, v in record.items() if k.startswith(run.val_prefix)}
+        run.reporter.on_epoch(p.epoch, val, loss=record.get("train_epoch/total"))
     if run.logger is not None:
         run.logger.log(p.step, {k: v for k, v in record.items() if k != "step"})
     p.epoch, p.position, p.epoch_sums, p.epoch_count = p.epoch + 1, 0, {}, 0
@@ -406,6 +416,7 @@ def fit(
     run_key: Mapping[str, Any] | None = None,
     find_unused_parameters: bool = False,
     val_prefix: str = "val/",
+    report: Report = "train",
 ) -> FitResult:
     """Train ``model`` on ``dataset`` following ``schedule``; resume from ``checkpoint_dir/last.pt``.
 
@@ -420,6 +431,9 @@ def fit(
     params) is an error, or ignored with a warning when ``restart_on_mismatch``; ``resume=False``
     always starts afresh (overwriting it). ``find_unused_parameters`` is passed to DDP.
     ``val_prefix`` names the validation metrics in the history and logs (default ``val/``).
+    ``report``: rank 0 prints one line per epoch (and shows a bar over the steps on a terminal), an
+    :class:`~pipeline.progress.EpochLog` labelled with the string given, or made by a factory called
+    as ``report(total_steps=, epochs=, start_step=)``; None prints nothing.
     """
     try:
         key = json.loads(json.dumps(dict(run_key or {})))  # normalised: tuples become lists
@@ -458,11 +472,17 @@ def fit(
             if resumed is not None and run.saved_log:
                 main_logger.restore(run.saved_log)  # the rows DVC removed with the stage's outputs
             main_logger.open(resume_step=resumed)
+        if ctx.is_main and report is not None:
+            steps = schedule.epochs * batches_per_epoch(len(data), schedule.batch_size, schedule.drop_last)
+            make = partial(EpochLog, label=report) if isinstance(report, str) else report
+            run.reporter = make(total_steps=steps, epochs=schedule.epochs, start_step=run.progress.step)
         try:
             while run.progress.epoch < schedule.epochs:
                 _train_epoch(run, data, loss_fn, collate_fn, on_step)
                 _end_epoch(run, val_fn)
         finally:
+            if run.reporter is not None:
+                run.reporter.close()
             if main_logger is not None:
                 main_logger.close()
     final = run.ema if run.ema is not None else model
