@@ -23,6 +23,7 @@ stages:
       - pipeline/kitti/layout.py
       - pipeline/kitti/planes.py
       - pipeline/kitti/velodyne.py
+      - pipeline/progress.py
       - stages/__init__.py
       - stages/config.py
       - stages/synthesize.py
@@ -51,6 +52,7 @@ stages:
       - pipeline/kitti/planes.py
       - pipeline/kitti/velodyne.py
       - pipeline/parallel.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -81,6 +83,7 @@ stages:
       - pipeline/geometry/frames.py
       - pipeline/jsonio.py
       - pipeline/parallel.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -114,6 +117,7 @@ stages:
       - pipeline/masks/__init__.py
       - pipeline/masks/gt.py
       - pipeline/parallel.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -152,6 +156,7 @@ stages:
         - pipeline/masks/__init__.py
         - pipeline/masks/gt.py
         - pipeline/parallel.py
+        - pipeline/progress.py
         - pipeline/stereo/__init__.py
         - pipeline/stereo/backbone.py
         - pipeline/stereo/checkpoint.py
@@ -221,6 +226,7 @@ stages:
         - pipeline/masks/__init__.py
         - pipeline/masks/gt.py
         - pipeline/parallel.py
+        - pipeline/progress.py
         - pipeline/shards.py
         - pipeline/stereo/__init__.py
         - pipeline/stereo/backbone.py
@@ -284,6 +290,7 @@ stages:
       - pipeline/masks/__init__.py
       - pipeline/masks/gt.py
       - pipeline/parallel.py
+      - pipeline/progress.py
       - pipeline/shards.py
       - pipeline/stereo/__init__.py
       - pipeline/stereo/backbone.py
@@ -340,6 +347,7 @@ stages:
       - pipeline/masks/__init__.py
       - pipeline/masks/segment.py
       - pipeline/masks/segnet.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -380,6 +388,7 @@ stages:
         - pipeline/masks/__init__.py
         - pipeline/masks/segment.py
         - pipeline/masks/segnet.py
+        - pipeline/progress.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
         - pipeline/synth/config.py
@@ -415,7 +424,6 @@ stages:
         - ${paths.frames}
         - pipeline/__init__.py
         - pipeline/framewise.py
-        - pipeline/jsonio.py
         - pipeline/kitti/__init__.py
         - pipeline/kitti/errors.py
         - pipeline/kitti/images.py
@@ -423,6 +431,7 @@ stages:
         - pipeline/masks/__init__.py
         - pipeline/masks/external.py
         - pipeline/parallel.py
+        - pipeline/progress.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
         - pipeline/synth/config.py
@@ -472,6 +481,7 @@ stages:
         - pipeline/kitti/labels.py
         - pipeline/kitti/layout.py
         - pipeline/parallel.py
+        - pipeline/progress.py
         - pipeline/shards.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
@@ -523,6 +533,7 @@ stages:
       - pipeline/kitti/labels.py
       - pipeline/kitti/layout.py
       - pipeline/parallel.py
+      - pipeline/progress.py
       - pipeline/shards.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
@@ -561,6 +572,7 @@ stages:
       - pipeline/kitti/layout.py
       - pipeline/kitti/planes.py
       - pipeline/kitti/velodyne.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -601,6 +613,7 @@ stages:
         - pipeline/kitti/__init__.py
         - pipeline/kitti/errors.py
         - pipeline/kitti/labels.py
+        - pipeline/progress.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
         - pipeline/synth/config.py
@@ -665,6 +678,7 @@ stages:
       - pipeline/kitti/__init__.py
       - pipeline/kitti/errors.py
       - pipeline/kitti/labels.py
+      - pipeline/progress.py
       - pipeline/shards.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
@@ -723,6 +737,7 @@ stages:
         - pipeline/kitti/__init__.py
         - pipeline/kitti/errors.py
         - pipeline/kitti/labels.py
+        - pipeline/progress.py
         - pipeline/shards.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
@@ -766,6 +781,7 @@ stages:
       - pipeline/kitti/errors.py
       - pipeline/kitti/labels.py
       - pipeline/kitti/layout.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py

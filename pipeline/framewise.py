@@ -12,9 +12,8 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from pipeline.parallel import ordered_map
+from pipeline.progress import track
 from pipeline.store import DEFAULT_SHARD_BYTES, StoreSchema, StoreWriter
 
 FrameFn = Callable[[str, int], dict[str, Any]]
@@ -46,8 +45,7 @@ def map_frames(
             shape = map_shapes[split] if map_shapes else None
             writer = store.split(split, frame_ids, map_shape=shape)
             results = ordered_map(partial(_call, fn, split), range(len(frame_ids)), workers)
-            for i, result in enumerate(tqdm(results, total=len(frame_ids), desc=f"{producer} {split}",
-                                            disable=None if progress else True)):  # fmt: skip
+            for i, result in enumerate(track(results, f"{producer} {split}", total=len(frame_ids), enabled=progress)):
                 if on_result is not None:
                     on_result(split, i, result)
                 writer.write(i, **{k: v for k, v in result.items() if not k.startswith("_")})

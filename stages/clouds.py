@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.clouds.build import CloudParams, build_cloud_records, merge_records, summarize_records
-from pipeline.jsonio import to_jsonable, write_json
+from pipeline.jsonio import write_json
+from pipeline.progress import summary_line
 from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames
 from pipeline.store import CLOUDS, DISPARITY, FRAMES, MASKS, StoreReader, replace_dir
 from stages.config import (
@@ -140,9 +141,13 @@ def merge(params: dict[str, Any]) -> None:
                {**results[first], "group": first, "groups": results, "source": cfg.source,
                 "masks": masks.name + (" (oracle: masks from the GT labels)" if masks.oracle else ""),
                 "oracle": masks.oracle})  # fmt: skip
-    keys = ("fg_in_box_fraction", "moderate_boxes_with_10_points", "plane_angle_error_deg", "plane_height_error_m",
-            "plane_fallback_frames")  # fmt: skip
-    print(json.dumps(to_jsonable({g: {k: r.get(k) for k in keys} for g, r in results.items()}), indent=2))
+    for g, r in results.items():  # one line per group and split; the full figures are in clouds.json
+        for s, st in r["splits"].items():
+            val = {"fg in box": r.get("fg_in_box_fraction"), "moderate boxes with 10 points": r.get("moderate_boxes_with_10_points"),
+                   "plane angle error (median)": ((r.get("plane_angle_error_deg") or {}).get("median"), "deg"),
+                   "plane height error (median)": ((r.get("plane_height_error_m") or {}).get("median"), "m")} if s == "val" else {}  # fmt: skip
+            print(summary_line(f"clouds@{g}", s, frames=st["frames"], **{"points per frame": st["mean_points"]["total"]},
+                               **{"plane fallback frames": st["plane_fallback_frames"]}, **val), flush=True)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -25,9 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.eval.kitti import DIFFICULTIES, MIN_HEIGHT, evaluate, format_summary
+from pipeline.eval.kitti import DIFFICULTIES, MIN_HEIGHT, evaluate
 from pipeline.jsonio import write_json
 from pipeline.kitti.labels import Labels, columns_to_labels, write_labels
+from pipeline.progress import summary_line
 from pipeline.store import DETECTIONS, FRAMES, StoreReader, replace_dir
 from stages.config import PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
@@ -124,9 +125,9 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
     print(f"evaluate: {result['n_frames']} val frames; {note}")
     # wall-clock timings stay out of the committed metrics (they differ on every run)
     print("detect seconds per frame: " + ", ".join(f"{k} {v:.3f}" for k, v in seconds.items()))
-    print(format_summary(result))
-    for c in eval_classes:
-        print(f"{c} n_valid_gt: " + ", ".join(f"{d} {result['n_valid_gt'][c][d]}" for d in DIFFICULTIES))
+    for c in eval_classes:  # one line per class: the moderate R40 APs (every AP is in detection.json)
+        print(summary_line(f"evaluate {c}", "val", **{k: v for k, v in metrics["headline"][c].items() if "_R40_" in k},
+                           **{f"GT {d}": result["n_valid_gt"][c][d] for d in DIFFICULTIES}), flush=True)  # fmt: skip
     return metrics
 
 

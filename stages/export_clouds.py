@@ -10,11 +10,11 @@ and swapped in whole at the end, so a failed or killed run leaves the previous e
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
 from pipeline.kitti.export import export_clouds
+from pipeline.progress import summary_line
 from pipeline.store import replace_dir
 from stages.config import (
     DataConfig,
@@ -43,7 +43,9 @@ def main(argv: list[str] | None = None) -> None:
         summary[group] = export_clouds(Path(paths.clouds_dir) / f"{group}.zarr", paths.frames, data.root,
                                        staging / group, files=cfg.files)  # fmt: skip
     replace_dir(staging, out)  # a failed or killed run leaves the previous export (or none)
-    print(json.dumps(summary, indent=2))
+    for group, splits in summary.items():
+        for split, st in splits.items():
+            print(summary_line(f"export_clouds@{group}", split, frames=st["frames"], points=st["points"]), flush=True)
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ from typing import Any
 from pipeline.eval.stereo import band_names
 from pipeline.eval.stereo_baselines import SgbmSettings
 from pipeline.jsonio import to_jsonable, write_json
+from pipeline.progress import summary_line
 from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames
 from pipeline.stereo.persist import load_stereo_model
 from pipeline.stereo.run import evaluate_baselines, evaluate_store, infer_store
@@ -206,8 +207,11 @@ def merge(params: dict[str, Any]) -> None:
                    "absrel_fg": r["absrel"]["fg"], "spearman_fg": r["confidence"]["spearman"],
                    "sgbm_epe": r["baselines"]["sgbm"]["epe"], "sgbm_epe_fg": r["baselines"]["sgbm"]["epe_subsets"]["fg"],
                    **timing["groups"][g]} for g, r in results.items()}  # fmt: skip
-    print(f"infer_stereo (val, {ev.gt} GT, masks={masks.name}{' ORACLE' if settings['test_masks']['oracle'] else ''}):")
-    print(json.dumps(to_jsonable(rounded(summary, 4)), indent=2))
+    for g, r in summary.items():  # one line per group; the full metrics are in stereo.json
+        print(summary_line(f"infer_stereo@{g}", f"val ({ev.gt} GT, masks={masks.name}{' ORACLE' if settings['test_masks']['oracle'] else ''})",
+                           epe=(r["epe"], "px"), d1=r["d1"], epe_fg=(r["epe_fg"], "px"), absrel_fg=r["absrel_fg"],
+                           spearman_fg=r["spearman_fg"], sgbm_epe=(r["sgbm_epe"], "px"), sgbm_epe_fg=(r["sgbm_epe_fg"], "px"),
+                           network=(r["network_seconds_per_frame"], "s/frame")), flush=True)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> None:

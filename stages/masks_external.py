@@ -9,11 +9,9 @@ a ``road`` map for the ground-plane fit. Classes are those of the GT masks (pipe
 
 from __future__ import annotations
 
-import json
-
-from pipeline.jsonio import to_jsonable
 from pipeline.kitti.labels import CLASSES
 from pipeline.masks.external import ExternalMaskOptions, build_external_masks
+from pipeline.progress import summary_line
 from pipeline.store import FRAMES, StoreReader
 from stages.config import MasksConfig, ParamsError, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
@@ -30,7 +28,8 @@ def main(argv: list[str] | None = None) -> None:
     splits = [s for s in ("train", "val") if s in StoreReader(paths.frames, FRAMES).splits]
     summary = build_external_masks(masks.external_dir, paths.frames, masks.store, list(CLASSES), options, splits,
                                    workers=profile.workers, shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
-    print(json.dumps(to_jsonable(summary), indent=2))
+    for split, counts in summary["instances"].items():
+        print(summary_line("masks_external", split, **{f"{c} instances": n for c, n in counts.items()}), flush=True)
 
 
 if __name__ == "__main__":

@@ -9,12 +9,12 @@ foreground precision/recall (all objects and per class group) of the val split a
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from pipeline.jsonio import to_jsonable, write_json
+from pipeline.jsonio import write_json
 from pipeline.masks.segment import segment_store
 from pipeline.masks.segnet import load_seg_model
+from pipeline.progress import summary_line
 from pipeline.store import FRAMES, MASKS, StoreReader
 from stages.config import (
     MasksConfig,
@@ -49,7 +49,11 @@ def main(argv: list[str] | None = None) -> None:
                                             "levels": model.config.levels, "train_steps": meta.get("steps")})  # fmt: skip
     # (the training's wall-clock seconds stay in the model file's metadata, out of the committed metrics)
     write_json(Path(paths.metrics_dir) / "segmentation.json", result)
-    print(json.dumps(to_jsonable({k: result.get(k) for k in ("iou", "miou_objects", "foreground")}), indent=2))
+    for split, counts in result["instances"].items():  # one line per split; the full figures are in segmentation.json
+        fg = result["foreground"]["foreground"] if split == result.get("split") else None
+        scores = {"mIoU objects": result["miou_objects"], "fg IoU": fg["iou"], "fg precision": fg["precision"],
+                  "fg recall": fg["recall"]} if fg else {}  # fmt: skip
+        print(summary_line("segment", split, instances=sum(counts.values()), **scores), flush=True)
 
 
 if __name__ == "__main__":

@@ -8,10 +8,10 @@ directory (DVC needs the declared output to exist) and the pipeline reads the re
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
+from pipeline.progress import summary_line
 from pipeline.synth.writer import synthesize
 from stages.config import DataConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
@@ -30,7 +30,13 @@ def main(argv: list[str] | None = None) -> None:
         print(f"data={data.name}: no synthetic data generated")
         return
     summary = synthesize(out, data.synth, workers=profile.workers, progress=True)
-    print(json.dumps(summary, indent=2, default=str))
+    for split, n in summary["frames"].items():  # one line per split
+        levels = summary["difficulty_by_split"].get(split, {})
+        print(summary_line("synthesize", split, frames=n, **{f"{c} easy/moderate/hard": "/".join(map(str, d.values()))
+                                                            for c, d in levels.items()}), flush=True)  # fmt: skip
+    print(summary_line("synthesize", None, **{"points per scan": summary["points_per_scan"],
+                                              "bytes per frame": summary["bytes_per_frame"],
+                                              "time": (summary["seconds_per_frame"], "s/frame")}), flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ from pipeline.train import (
     distributed_context,
     fit,
     is_main_process,
+    print_main,
     run_maybe_distributed,
     seed_everything,
 )
@@ -106,7 +107,7 @@ def train(group: str, params: dict[str, Any]) -> None:
         raise ValueError(f"{source}: no train frame has points inside the detector's area scope {AREA_SCOPE}")
     t0 = time.perf_counter()
     db = GTDatabase.build(base, det.augment.gt_sample_min_points) if det.augment.gt_sampling else None
-    print(f"train_detector@{group}: {len(data)} train frames ({data.skipped} without points in scope left out, "
+    print_main(f"train_detector@{group}: {len(data)} train frames ({data.skipped} without points in scope left out, "
           f"{data.without_boxes} without GT boxes), GT database {len(db) if db else 0} objects "
           f"({time.perf_counter() - t0:.1f} s), channel 4 = {kind if cfg.use_confidence else 'unused'}")  # fmt: skip
     augment = TrainingAugment(cfg, augment_config(det, prof), db, det.far_depth)
@@ -129,7 +130,7 @@ def train(group: str, params: dict[str, Any]) -> None:
             model.rpn, data, lambda m, b: rpn_loss(m, b, cfg, targets, det.focal_alpha, det.focal_gamma), s1, ckpt / "rpn",
             logger=MetricLogger(live / f"detector_{group}_rpn") if is_main_process() else None,
             optimizer_factory=_optimizer(s1, len(data), det), collate_fn=collate, augment=augment, device=prof.device,
-            run_key={**key, "phase": "rpn"}, restart_on_mismatch=True,
+            run_key={**key, "phase": "rpn"}, restart_on_mismatch=True, report=f"train_detector@{group} rpn",
         )  # fmt: skip
         timings["rpn_s"] = time.perf_counter() - t
         model.rpn.load_state_dict(r1.model.state_dict())
@@ -143,6 +144,7 @@ def train(group: str, params: dict[str, Any]) -> None:
             logger=MetricLogger(live / f"detector_{group}_rcnn") if is_main_process() else None,
             optimizer_factory=_optimizer(s2, len(data), det), collate_fn=collate, augment=augment, device=prof.device,
             run_key={**key, "phase": "rcnn", "rpn_steps": r1.step}, restart_on_mismatch=True,
+            report=f"train_detector@{group} rcnn",
         )  # fmt: skip
         timings["rcnn_s"] = time.perf_counter() - t
     assert isinstance(r2.model, RCNNPhase)

@@ -28,6 +28,7 @@ from pipeline.masks.segment import (
     seg_loss,
 )
 from pipeline.masks.segnet import SegNet, SegNetConfig, save_seg_model
+from pipeline.progress import format_seconds, summary_line
 from pipeline.train import MetricLogger, TrainSchedule, fit, seed_everything
 from stages.config import ParamsError, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
@@ -80,7 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     result = fit(model, train_set, loss_fn, schedule, ckpt_dir, logger=MetricLogger(Path(paths.logs_dir) / "seg"),
                  val_fn=make_validation(val_set, cfg.device), augment=partial(augment_seg, crop=tuple(cfg.crop)),
                  device=cfg.device, run_key={"seg": params["profile"]["seg"], "classes": list(config.classes)},
-                 restart_on_mismatch=True)  # fmt: skip
+                 restart_on_mismatch=True, report="train_seg")  # fmt: skip
     seconds = time.perf_counter() - start
     save_seg_model(paths.seg_model, result.model,  # type: ignore[arg-type]
                    {"steps": result.step, "history": result.history, "train_seconds": seconds,
@@ -88,7 +89,8 @@ def main(argv: list[str] | None = None) -> None:
                     "torch_threads": torch.get_num_threads()})  # fmt: skip
     shutil.rmtree(ckpt_dir, ignore_errors=True)
     last = result.history[-1] if result.history else {}
-    print(f"train_seg: {result.step} steps in {seconds:.1f} s; last epoch {last}")
+    print(summary_line("train_seg", None, steps=result.step, time=format_seconds(seconds),
+                       **{k: v for k, v in last.items() if k.startswith(("train_epoch/", "val/"))}), flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -5,9 +5,16 @@ from __future__ import annotations
 import io
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
+import numpy as np
 import pytest
 
+from pipeline.kitti.calib import Calibration, write_calib
+from pipeline.kitti.images import write_image
+from pipeline.kitti.ingest import ingest
+from pipeline.kitti.layout import KittiRoot, write_split
+from pipeline.kitti.velodyne import write_velodyne
 from pipeline.progress import EpochLog, format_figure, format_seconds, summary_line, track
 
 
@@ -131,3 +138,31 @@ def test_epoch_log_on_a_terminal_keeps_a_bar_and_writes_the_lines_above_it() -> 
     text = term.getvalue()
     assert "\r" in text and "4/4" in text
     assert len(re.findall(r"rpn epoch \d/2  step", text)) == 2
+
+
+def test_a_library_run_into_a_log_prints_a_bounded_number_of_progress_lines(
+    tmp_path: Path, kitti_calib: Calibration, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """ingest of 24 tiny frames (stderr captured: not a terminal): per split at most 10 progress lines
+    and the end line, no carriage return, nothing on stdout."""
+    root = KittiRoot(tmp_path / "kitti")
+    root.make_dirs("training")
+    rng = np.random.default_rng(0)
+    frames = [f"{i:06d}" for i in range(24)]
+    for frame in frames:
+        for path in (root.image_2("train", frame), root.image_3("train", frame)):
+            write_image(path, rng.integers(0, 255, (6, 8, 3), dtype=np.uint8))
+        write_calib(root.calib("train", frame), kitti_calib)
+        write_velodyne(root.velodyne("train", frame), rng.uniform(-5, 30, (10, 4)).astype(np.float32))
+        root.label_2("train", frame).write_text("")  # no objects
+    write_split(root.split_file("train"), frames[:20])
+    write_split(root.split_file("val"), frames[20:])
+    ingest(root.root, ["train", "val"], tmp_path / "frames.zarr", workers=1)
+    out = capsys.readouterr()
+    assert out.out == "" and "\r" not in out.err
+    lines = out.err.splitlines()
+    train = [line for line in lines if line.startswith("ingest train: ")]
+    val = [line for line in lines if line.startswith("ingest val: ")]
+    assert len(train) == 10 and train[-1].startswith("ingest train: 20/20 (100 %) in ")
+    assert len(val) == 4 and val[-1].startswith("ingest val: 4/4 (100 %) in ")
+    assert len(lines) == len(train) + len(val)

@@ -13,12 +13,11 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from pipeline.kitti.frame import KittiFrame, read_frame, stereo_pair_size
 from pipeline.kitti.labels import CLASSES, labels_to_columns
 from pipeline.kitti.layout import KittiRoot, check_split_files, split_frames
 from pipeline.parallel import ordered_map
+from pipeline.progress import track
 from pipeline.store import DEFAULT_SHARD_BYTES, FRAMES, StoreWriter, count_files
 
 
@@ -65,7 +64,7 @@ def ingest(root: str | Path, splits: list[str], out: str | Path, workers: int = 
             n_points = 0
             n_objects = 0
             items = ordered_map(partial(_load, job), frames, workers)
-            for i, fr in enumerate(tqdm(items, total=len(frames), desc=f"ingest {split}", disable=None if progress else True)):
+            for i, fr in enumerate(track(items, f"ingest {split}", total=len(frames), enabled=progress)):
                 arrays: dict[str, Any] = {"left": fr.left, "right": fr.right, "calib": fr.calib.as_array(),
                                           "lidar": fr.lidar_rect}  # fmt: skip
                 if fr.labels is not None:

@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from pipeline.masks.segnet import SegNet, normalize_image
+from pipeline.progress import track
 from pipeline.store import DEFAULT_SHARD_BYTES, FRAMES, MASKS, StoreReader, StoreWriter
 
 IGNORED_CLASSES = ("DontCare",)
@@ -207,8 +208,6 @@ def segment_store(model: SegNet, frames: str | Path, out: str | Path, splits: li
                   shard_bytes: int = DEFAULT_SHARD_BYTES, progress: bool = True) -> dict[str, Any]:  # fmt: skip
     """Predict masks for every frame of ``splits`` into the MASKS store ``out`` (types index
     ``mask_classes``, the GT masks' table); measure ``eval_split`` against ``gt_masks``."""
-    from tqdm import tqdm
-
     classes = model.config.classes
     to_mask_class = np.array([0, *[mask_classes.index(c) for c in classes[1:]]], np.uint8)
     fstore = StoreReader(frames, FRAMES)
@@ -223,7 +222,7 @@ def segment_store(model: SegNet, frames: str | Path, out: str | Path, splits: li
             writer = store.split(split, fr.frame_ids, map_shape=fr.map_shape)
             gt = gstore.split(split) if gstore is not None and split == eval_split else None
             counts[split] = {}
-            for i in tqdm(range(len(fr)), desc=f"segment {split}", disable=None if progress else True):
+            for i in track(range(len(fr)), f"segment {split}", enabled=progress):
                 cls, _, fg_prob = predict(model, fr.map("left", i), device)
                 instance, kinds, scores = instances_from_classes(cls, fg_prob, min_area)
                 if gt is not None:

@@ -11,13 +11,13 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from pipeline.eval.stereo import StereoEvaluator, trivial_disparity_priors
 from pipeline.eval.stereo_baselines import SgbmSettings, sgbm_disparity
 from pipeline.geometry.calibration import Calibration
 from pipeline.geometry.frames import focal_length, stereo_baseline
 from pipeline.masks.gt import foreground_mask
+from pipeline.progress import track
 from pipeline.stereo.inference import predict_disparity
 from pipeline.stereo.model import HD3Stereo
 from pipeline.store import DEFAULT_SHARD_BYTES, DEPTH_GT, DISPARITY, FRAMES, MASKS, StoreError, StoreReader, StoreWriter
@@ -43,7 +43,7 @@ def infer_store(model: HD3Stereo, classes: list[str], frames: str | Path, masks:
                 raise ValueError(f"{masks}: split {split!r} frames differ from {frames}")
             indices = frame_ranges[split] if frame_ranges is not None else range(len(fr))
             writer = st.split(split, [fr.frame_ids[i] for i in indices], map_shape=fr.map_shape)
-            for j, i in enumerate(tqdm(indices, desc=f"{producer} {split}", disable=not progress)):
+            for j, i in enumerate(track(indices, f"{producer} {split}", enabled=progress)):
                 fg = foreground_mask(mk.map("instance", i), mk.ragged("instances", i, "type"), classes)
                 disp, conf, seconds = predict_disparity(model, fr.map("left", i), fr.map("right", i), fg, device)
                 writer.write(j, disparity=disp, confidence=conf, seconds=np.float64(seconds))
@@ -67,7 +67,7 @@ def evaluate_store(disparity: str | Path, frames: str | Path, depth_gt: str | Pa
             raise StoreError(f"{reader.path}: {name} split {split!r} frames differ from {frames}")
     evaluator = StereoEvaluator(far_depth=far_depth, bin_width=bin_width, d1_abs_px=d1_abs_px, d1_rel=d1_rel,
                                 bands=bands)  # fmt: skip
-    for i in tqdm(range(len(fr)), desc=f"stereo evaluation {split}", disable=not progress):
+    for i in track(range(len(fr)), f"stereo evaluation {split}", enabled=progress):
         calib = Calibration.from_array(fr.frame("calib", i))
         disp = ds.map("disparity", i)
         gt_depth = gt.map(gt_kind, i)
@@ -110,7 +110,7 @@ def evaluate_baselines(frames: str | Path, depth_gt: str | Path, gt_masks: str |
     no_match = np.zeros(3, np.float64)  # no-match pixels: all, GT-valid, GT-valid fg
     totals = np.zeros(3, np.float64)
     seconds: list[float] = []
-    for i in tqdm(range(len(fr)), desc="stereo baselines val", disable=not progress):
+    for i in track(range(len(fr)), "stereo baselines val", enabled=progress):
         calib = Calibration.from_array(fr.frame("calib", i))
         h, w = fr.image_shape(i)
         fg = foreground_mask(gm.map("instance", i), gm.ragged("instances", i, "type"), classes)

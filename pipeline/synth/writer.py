@@ -31,6 +31,7 @@ from pipeline.kitti.labels import write_labels
 from pipeline.kitti.layout import KittiRoot, write_split
 from pipeline.kitti.planes import write_plane
 from pipeline.kitti.velodyne import write_velodyne
+from pipeline.progress import track
 from pipeline.synth.config import SynthConfig
 from pipeline.synth.frame import render_frame
 from pipeline.synth.labels import DIFFICULTIES, difficulty
@@ -114,26 +115,15 @@ def synthesize(root: str | Path, config: SynthConfig, workers: int = 1, progress
 
 
 def _render_all(jobs: list[_Job], workers: int, progress: bool) -> list[dict[str, Any]]:
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(jobs), desc="synthesize", unit="frame")
     results = []
     if workers == 1 or len(jobs) <= 1:
-        for job in jobs:
+        for job in track(jobs, "synthesize", enabled=progress):
             results.append(_run_job(job))
-            if bar is not None:
-                bar.update()
     else:
         # spawn: workers never inherit the parent's threads or locks (torch, OpenMP) mid-state.
         with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
-            for stats in pool.imap(_run_job, jobs, chunksize=1):
+            for stats in track(pool.imap(_run_job, jobs, chunksize=1), "synthesize", total=len(jobs), enabled=progress):
                 results.append(stats)
-                if bar is not None:
-                    bar.update()
-    if bar is not None:
-        bar.close()
     return results
 
 

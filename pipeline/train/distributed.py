@@ -54,6 +54,13 @@ def is_main_process() -> bool:
     return int(os.environ.get("RANK", "0")) == 0
 
 
+def print_main(*args: Any, **kwargs: Any) -> None:
+    """``print`` on rank 0 or in a single process only: under torchrun every rank runs the stage's
+    code, and a line printed by each would appear once per rank in the log."""
+    if is_main_process():
+        print(*args, **{"flush": True, **kwargs})
+
+
 def select_device(request: str | torch.device = "cpu", local_rank: int = 0) -> torch.device:
     """The torch device for ``request``: "cpu" (default), "cuda", "cuda:i", or "auto".
 
