@@ -194,10 +194,11 @@ def test_shared_epochs_run_killed_in_the_split_phase_resumes_to_the_same_model(
     def dying_fit(*args: object, **kwargs: object) -> object:
         calls.append(1)
         if len(calls) == 2:  # the split phase: die after its first epoch's checkpoint
-            inner = kwargs["on_step"]
+            inner = kwargs.get("on_step")  # the stage's own hook, if any (its epoch lines are fit's)
 
             def on_step(info: train_stereo.StepInfo) -> None:
-                inner(info)  # type: ignore[operator]
+                if inner is not None:
+                    inner(info)  # type: ignore[operator]
                 if info.step == 2:
                     raise RuntimeError("killed")
 
