@@ -151,9 +151,14 @@ def summary_line(stage: str, split: str | None = None, **figures: Any) -> str:
 class StepLike(Protocol):
     """What :meth:`EpochLog.on_step` reads (:class:`pipeline.train.StepInfo` is one)."""
 
-    step: int
-    losses: Mapping[str, float]
-    lr: float
+    @property
+    def step(self) -> int: ...
+
+    @property
+    def losses(self) -> Mapping[str, float]: ...
+
+    @property
+    def lr(self) -> float: ...
 
 
 class EpochLog:
