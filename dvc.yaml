@@ -23,6 +23,7 @@ stages:
       - pipeline/kitti/layout.py
       - pipeline/kitti/planes.py
       - pipeline/kitti/velodyne.py
+      - pipeline/progress.py
       - pipeline/store.py
       - stages/__init__.py
       - stages/config.py
@@ -52,6 +53,7 @@ stages:
       - pipeline/kitti/planes.py
       - pipeline/kitti/velodyne.py
       - pipeline/parallel.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -82,6 +84,7 @@ stages:
       - pipeline/geometry/frames.py
       - pipeline/jsonio.py
       - pipeline/parallel.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -115,6 +118,7 @@ stages:
       - pipeline/masks/__init__.py
       - pipeline/masks/gt.py
       - pipeline/parallel.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -153,6 +157,7 @@ stages:
         - pipeline/masks/__init__.py
         - pipeline/masks/gt.py
         - pipeline/parallel.py
+        - pipeline/progress.py
         - pipeline/stereo/__init__.py
         - pipeline/stereo/backbone.py
         - pipeline/stereo/checkpoint.py
@@ -223,6 +228,7 @@ stages:
         - pipeline/masks/__init__.py
         - pipeline/masks/gt.py
         - pipeline/parallel.py
+        - pipeline/progress.py
         - pipeline/shards.py
         - pipeline/stereo/__init__.py
         - pipeline/stereo/backbone.py
@@ -286,6 +292,7 @@ stages:
       - pipeline/masks/__init__.py
       - pipeline/masks/gt.py
       - pipeline/parallel.py
+      - pipeline/progress.py
       - pipeline/shards.py
       - pipeline/stereo/__init__.py
       - pipeline/stereo/backbone.py
@@ -342,6 +349,7 @@ stages:
       - pipeline/masks/__init__.py
       - pipeline/masks/segment.py
       - pipeline/masks/segnet.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -382,6 +390,7 @@ stages:
         - pipeline/masks/__init__.py
         - pipeline/masks/segment.py
         - pipeline/masks/segnet.py
+        - pipeline/progress.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
         - pipeline/synth/config.py
@@ -417,7 +426,6 @@ stages:
         - ${paths.frames}
         - pipeline/__init__.py
         - pipeline/framewise.py
-        - pipeline/jsonio.py
         - pipeline/kitti/__init__.py
         - pipeline/kitti/errors.py
         - pipeline/kitti/images.py
@@ -425,6 +433,7 @@ stages:
         - pipeline/masks/__init__.py
         - pipeline/masks/external.py
         - pipeline/parallel.py
+        - pipeline/progress.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
         - pipeline/synth/config.py
@@ -474,6 +483,7 @@ stages:
         - pipeline/kitti/labels.py
         - pipeline/kitti/layout.py
         - pipeline/parallel.py
+        - pipeline/progress.py
         - pipeline/shards.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
@@ -525,6 +535,7 @@ stages:
       - pipeline/kitti/labels.py
       - pipeline/kitti/layout.py
       - pipeline/parallel.py
+      - pipeline/progress.py
       - pipeline/shards.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
@@ -563,6 +574,7 @@ stages:
       - pipeline/kitti/layout.py
       - pipeline/kitti/planes.py
       - pipeline/kitti/velodyne.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py
@@ -603,6 +615,7 @@ stages:
         - pipeline/kitti/__init__.py
         - pipeline/kitti/errors.py
         - pipeline/kitti/labels.py
+        - pipeline/progress.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
         - pipeline/synth/config.py
@@ -667,6 +680,7 @@ stages:
       - pipeline/kitti/__init__.py
       - pipeline/kitti/errors.py
       - pipeline/kitti/labels.py
+      - pipeline/progress.py
       - pipeline/shards.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
@@ -725,6 +739,7 @@ stages:
         - pipeline/kitti/__init__.py
         - pipeline/kitti/errors.py
         - pipeline/kitti/labels.py
+        - pipeline/progress.py
         - pipeline/shards.py
         - pipeline/store.py
         - pipeline/synth/__init__.py
@@ -768,6 +783,7 @@ stages:
       - pipeline/kitti/errors.py
       - pipeline/kitti/labels.py
       - pipeline/kitti/layout.py
+      - pipeline/progress.py
       - pipeline/store.py
       - pipeline/synth/__init__.py
       - pipeline/synth/config.py

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
-import sys
-import time
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
@@ -19,10 +17,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from pipeline.eval.stereo import StereoEvaluator
 from pipeline.geometry.frames import disparity_to_depth, focal_length, stereo_baseline
+from pipeline.progress import EpochLog
 from pipeline.stereo.checkpoint import load_hd3_checkpoint, read_hd3_checkpoint
 from pipeline.stereo.inference import predict_disparity
 from pipeline.stereo.losses import stereo_loss
@@ -32,7 +30,6 @@ from pipeline.stereo.training_data import StereoFrameSet, augment_sample
 from pipeline.store import FRAMES, StoreReader
 from pipeline.train import (
     MetricLogger,
-    StepInfo,
     TrainSchedule,
     derive_seed,
     distributed_context,
@@ -109,37 +106,15 @@ def make_validation(val: StereoFrameSet, far_depth: float, level_frames: int = 0
     return val_fn
 
 
-class EpochReporter:
-    """Training progress: a tqdm bar over steps on a terminal, and one plain line per epoch (step,
-    mean train loss, validation EPE, elapsed and estimated remaining time) for logs in any case."""
+class EpochReporter(EpochLog):
+    """train_stereo's epoch line (:class:`~pipeline.progress.EpochLog`, what fit prints on rank 0):
+    step, mean train loss, validation EPE in px, elapsed and estimated remaining time, each level's EPE."""
 
-    def __init__(self, total_steps: int, epochs: int, stream: Any = None, label: str = "") -> None:
-        self.total_steps, self.epochs = total_steps, epochs
-        self.stream = stream if stream is not None else sys.stderr
-        self.start = time.perf_counter()
-        self.first_step: int | None = None
-        self.step = 0
-        self.losses: list[float] = []
-        tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.label = label
-        self.bar = tqdm(total=total_steps, desc=f"train_stereo {label}".rstrip(), unit="step", disable=not tty,
-                        file=self.stream)  # fmt: skip
+    def __init__(self, total_steps: int, epochs: int, stream: Any = None, label: str = "",
+                 start_step: int | None = None) -> None:  # fmt: skip
+        super().__init__(total_steps, epochs, label=label, stream=stream, start_step=start_step)
 
-    def on_step(self, info: StepInfo) -> None:
-        if self.first_step is None:
-            self.first_step = info.step - 1
-            self.bar.update(self.first_step)
-        self.step = info.step
-        self.losses.append(info.losses["total"])
-        self.bar.update(1)
-        self.bar.set_postfix(loss=f"{info.losses['total']:.3f}", lr=f"{info.lr:.2e}")
-
-    def on_epoch(self, epoch: int, metrics: dict[str, float]) -> None:
-        elapsed = time.perf_counter() - self.start
-        done = self.step - (self.first_step or 0)
-        left = elapsed / done * (self.total_steps - self.step) if done else float("nan")
-        loss = float(np.mean(self.losses)) if self.losses else float("nan")
-        self.losses = []
+    def format_line(self, epoch: int, loss: float, metrics: Any, elapsed: float, left: float) -> str:
         line = (f"{self.label + ' ' if self.label else ''}epoch {epoch + 1}/{self.epochs}  step {self.step}/{self.total_steps}  loss {loss:.4f}  "
                 f"{VAL_PREFIX}epe {metrics.get('epe', float('nan')):.3f} px  "
                 f"{VAL_PREFIX}epe_fg {metrics.get('epe_fg', float('nan')):.3f} px  "
@@ -147,13 +122,7 @@ class EpochReporter:
         levels = [f"{metrics[k]:.2f}" for k in sorted(metrics) if k.startswith("level")]
         if levels:
             line += "  level EPE " + "/".join(levels)
-        if self.bar.disable:
-            print(line, file=self.stream, flush=True)
-        else:
-            self.bar.write(line, file=self.stream)
-
-    def close(self) -> None:
-        self.bar.close()
+        return line
 
 
 @dataclasses.dataclass(frozen=True)
@@ -207,25 +176,18 @@ def train_stereo(config: StereoNetConfig, schedule: TrainSchedule, loss_fn: Loss
     ckpt_dir = Path(checkpoint_dir)
     key = {**run_key, "train_frames": StoreReader(frames, FRAMES).split("train").frame_ids}
     main = is_main_process()
-    steps_per_epoch = len(train_set) // schedule.batch_size
 
     def run_phase(net: HD3Stereo, epochs: int, phase: str, phase_seed: int, ckpt: Path, offset: tuple[int, int],
                   log: bool = True) -> Any:  # fmt: skip
-        reporter = EpochReporter(epochs * steps_per_epoch, epochs, label=phase) if main else None
-        try:
-            return fit(
-                net, train_set, loss_fn, dataclasses.replace(schedule, epochs=epochs, seed=phase_seed), ckpt,
-                logger=MetricLogger(log_dir, step_offset=offset[0], epoch_offset=offset[1]) if main and log else None,
-                val_fn=make_validation(val_set, validation.far_depth, validation.level_frames,
-                                       reporter.on_epoch if reporter else None, validation.d1_abs_px,
-                                       validation.d1_rel),
-                augment=partial(augment_sample, crop=(crop[0], crop[1]), swap_flip=swap_flip),
-                device=device, run_key={**key, "phase": phase},
-                restart_on_mismatch=True, on_step=reporter.on_step if reporter else None, val_prefix=VAL_PREFIX,
-            )  # fmt: skip
-        finally:
-            if reporter is not None:
-                reporter.close()
+        return fit(
+            net, train_set, loss_fn, dataclasses.replace(schedule, epochs=epochs, seed=phase_seed), ckpt,
+            logger=MetricLogger(log_dir, step_offset=offset[0], epoch_offset=offset[1]) if main and log else None,
+            val_fn=make_validation(val_set, validation.far_depth, validation.level_frames, None,
+                                   validation.d1_abs_px, validation.d1_rel),
+            augment=partial(augment_sample, crop=(crop[0], crop[1]), swap_flip=swap_flip),
+            device=device, run_key={**key, "phase": phase},
+            restart_on_mismatch=True, val_prefix=VAL_PREFIX, report=partial(EpochReporter, label=phase),
+        )  # fmt: skip
 
     history: list[dict[str, Any]] = []
     steps = 0
