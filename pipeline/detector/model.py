@@ -153,7 +153,7 @@ class RCNNPhase(nn.Module):
         for b, p in enumerate(props):
             s = sample_rois(p["boxes"].cpu().numpy().astype(np.float64), p["cls"].cpu().numpy(), batch["boxes"][b],
                             batch["box_class"][b], self.targets, rng)  # fmt: skip
-            rois = torch.from_numpy(s["rois"]).float()
+            rois = torch.from_numpy(s["rois"]).float().to(batch["raw"].device)
             seg = torch.sigmoid(out["cls"][b]).max(dim=1).values
             extras = point_extras(batch["raw"][b], seg, cfg)
             pts, f, empty = pool_rois(batch["raw"][b], extras, out["features"][b], rois, cfg)
@@ -162,7 +162,7 @@ class RCNNPhase(nn.Module):
             empty_l.append(empty)
             info.append({**s, "rois_t": rois})
         if sum(len(p) for p in pts_l) == 0:  # no proposal and no GT box in the whole batch
-            return {"pred": None, "empty": torch.zeros(0, dtype=torch.bool), "info": info}
+            return {"pred": None, "empty": torch.zeros(0, dtype=torch.bool, device=batch["raw"].device), "info": info}
         pred = self.rcnn(torch.cat(pts_l), torch.cat(feats_l))
         return {"pred": pred, "empty": torch.cat(empty_l), "info": info}
 
@@ -180,21 +180,22 @@ def rcnn_loss(phase: nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor
         zero = sum((p.sum() * 0 for p in bare.rcnn.parameters()), torch.zeros(()))
         return {"total": zero, "rcnn_cls": zero, "rcnn_loc": zero, "rcnn_angle": zero, "rcnn_size": zero,
                 "rcnn_fg": 0.0}  # fmt: skip
-    label = torch.from_numpy(np.concatenate([i["cls_label"] for i in info])).float()
-    gt_cls = torch.from_numpy(np.concatenate([i["gt_class"] for i in info])).long()
+    dev = pred["cls"].device  # the RoI targets are NumPy (CPU) arrays: on the network's device from here
+    label = torch.from_numpy(np.concatenate([i["cls_label"] for i in info])).float().to(dev)
+    gt_cls = torch.from_numpy(np.concatenate([i["gt_class"] for i in info])).long().to(dev)
     target = torch.zeros_like(pred["cls"])
-    target[torch.arange(len(label)), gt_cls] = label.clamp(min=0)
+    target[torch.arange(len(label), device=dev), gt_cls] = label.clamp(min=0)
     valid = ((label >= 0) & ~empty).float()
     bce = nn.functional.binary_cross_entropy_with_logits(pred["cls"], target, reduction="none").sum(dim=1)
     cls = (bce * valid).sum() / valid.sum().clamp(min=1)
-    reg_mask = torch.from_numpy(np.concatenate([i["reg_mask"] for i in info])) & ~empty
+    reg_mask = torch.from_numpy(np.concatenate([i["reg_mask"] for i in info])).to(dev) & ~empty
     rois = torch.cat([i["rois_t"] for i in info])
-    gt = torch.from_numpy(np.concatenate([i["gt"] for i in info])).float()
+    gt = torch.from_numpy(np.concatenate([i["gt"] for i in info])).float().to(dev)
     idx = reg_mask.nonzero().squeeze(1)
-    means = _mean_sizes(cfg)
+    means = _mean_sizes(cfg).to(dev)
     if len(idx):
         can = to_canonical_boxes(gt[idx], rois[idx])
-        tgt = encode(can, torch.zeros(len(idx), 3), means[gt_cls[idx]], lay)
+        tgt = encode(can, torch.zeros(len(idx), 3, device=dev), means[gt_cls[idx]], lay)
         reg = bin_regression_loss(pred["reg"][idx], tgt, lay)
     else:
         reg = bin_regression_loss(pred["reg"][:0], {}, lay)
@@ -215,11 +216,11 @@ def detect_batch(rpn: RPN, rcnn: RCNNNet, points: torch.Tensor, raw: torch.Tenso
     With ``proposals``, also ``proposals`` (P, 7): the RPN's boxes after its NMS (the RCNN's RoIs)."""
     net = rpn.cfg
     out, props = rpn_proposals(rpn, points, cfg.proposals)
-    means = _mean_sizes(net)
+    means = _mean_sizes(net).to(points.device)
     results = []
     for b, p in enumerate(props):
         rois = p["boxes"].float()
-        extra = {"proposals": rois.numpy().astype(np.float64)} if proposals else {}
+        extra = {"proposals": rois.cpu().numpy().astype(np.float64)} if proposals else {}
         if len(rois) == 0:
             results.append({"boxes": np.zeros((0, 7)), "score": np.zeros(0), "cls": np.zeros(0, np.int64), **extra})
             continue
@@ -229,9 +230,9 @@ def detect_batch(rpn: RPN, rcnn: RCNNNet, points: torch.Tensor, raw: torch.Tenso
         cls = p["cls"]
         score = torch.sigmoid(pred["cls"].gather(1, cls[:, None]).squeeze(1))
         score = torch.where(empty, torch.zeros_like(score), score)
-        can = decode(pred["reg"], torch.zeros(len(rois), 3), means[cls], rcnn.layout)
-        boxes = from_canonical_boxes(can, rois).numpy().astype(np.float64)
-        s, c = score.numpy().astype(np.float64), cls.numpy()
+        can = decode(pred["reg"], torch.zeros(len(rois), 3, device=rois.device), means[cls], rcnn.layout)
+        boxes = from_canonical_boxes(can, rois).cpu().numpy().astype(np.float64)
+        s, c = score.cpu().numpy().astype(np.float64), cls.cpu().numpy()
         keep_all = []
         for k in np.unique(c):
             idx = np.flatnonzero((c == k) & (s > cfg.score_threshold))

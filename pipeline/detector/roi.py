@@ -55,7 +55,7 @@ def roi_pool(points: torch.Tensor, features: torch.Tensor, rois: torch.Tensor, n
     r = rois.shape[0]
     if r == 0:
         return points.new_zeros(0, num_samples, 3), features.new_zeros(0, num_samples, features.shape[1]), \
-            torch.zeros(0, dtype=torch.bool)  # fmt: skip
+            torch.zeros(0, dtype=torch.bool, device=points.device)  # fmt: skip
     big = rois.clone()
     big[:, 0:3] += 2 * extra_width
     big[:, 4] += extra_width
@@ -64,7 +64,7 @@ def roi_pool(points: torch.Tensor, features: torch.Tensor, rois: torch.Tensor, n
         (local[..., 1] <= 0) & (local[..., 1] >= -big[:, None, 0])  # fmt: skip
     count = inside.sum(dim=1)
     rank = torch.cumsum(inside, dim=1) - 1
-    k = torch.arange(num_samples)
+    k = torch.arange(num_samples, device=points.device)
     want = k[None, :] % count.clamp(min=1)[:, None]  # (R, S) rank wanted at slot k
     # index of the point with rank ``want`` among the inside points: searchsorted on the running count
     running = torch.cumsum(inside.to(torch.int64), dim=1)  # (R, N)
