@@ -58,7 +58,8 @@ def select_device(request: str | torch.device = "cpu", local_rank: int = 0) -> t
     """The torch device for ``request``: "cpu" (default), "cuda", "cuda:i", or "auto".
 
     "auto" is CUDA when available, else CPU. "cuda" asks for CUDA and is an error without it; under
-    DDP a bare "cuda" means ``cuda:local_rank`` (one GPU per process).
+    DDP a bare "cuda" means ``cuda:local_rank`` (one GPU per process), and a rank beyond the GPUs
+    this machine has is an error naming both (rather than torch's "invalid device ordinal" later).
     """
     request = str(request)
     if request == "auto":
@@ -68,7 +69,13 @@ def select_device(request: str | torch.device = "cpu", local_rank: int = 0) -> t
     if request.startswith("cuda"):
         if not torch.cuda.is_available():
             raise ValueError(f"device {request!r} requested but CUDA is not available")
-        return torch.device(f"cuda:{local_rank}") if request == "cuda" else torch.device(request)
+        dev = torch.device(f"cuda:{local_rank}") if request == "cuda" else torch.device(request)
+        count = torch.cuda.device_count()
+        if dev.index is not None and dev.index >= count:
+            rank = f" for LOCAL_RANK {local_rank}" if request == "cuda" else ""
+            raise ValueError(f"device {str(dev)!r} requested{rank} but this machine has {count} CUDA device(s): "
+                             "start at most one process per GPU (the profile's nproc)")  # fmt: skip
+        return dev
     raise ValueError(f"unknown device {request!r}: use 'cpu', 'cuda', 'cuda:<i>' or 'auto'")
 
 
