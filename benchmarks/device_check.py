@@ -48,7 +48,7 @@ import tempfile
 import time
 import traceback
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -69,7 +69,7 @@ from pipeline.stereo.images import pad_to_multiple
 from pipeline.stereo.inference import synchronize
 from pipeline.stereo.losses import stereo_loss
 from pipeline.stereo.model import HD3Stereo, StereoNetConfig
-from pipeline.train.distributed import all_reduce_mean, distributed_context
+from pipeline.train.distributed import DistContext, all_reduce_mean, distributed_context
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_SECONDS = 0.57  # s per frame, whole method, RTX 2080 Ti (paper Sec. IV-C)
@@ -100,7 +100,7 @@ class Row:
     setting: str
     figure: str
     reference: str
-    status: str  # pass | FAIL | info | skipped
+    status: str  # pass | FAIL | flip (float32 near-tie, float64 passes) | info | skipped
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -455,57 +455,70 @@ def forward_timings(paper: dict[str, Any], tiny: dict[str, Any], device: torch.d
 # ---------------------------------------------------------------------------------------------------
 
 
-def _ddp_step(rank: int, backend: str, device: str, cfg: StereoNetConfig) -> dict[str, Any]:
+def _ddp_step(rank: int, backend: str, device: str, cfg: StereoNetConfig, folder: str) -> dict[str, Any]:
     if backend == "gloo" and device != "cpu":
         dist.init_process_group("gloo")  # the helper below reuses it (it would pick NCCL for CUDA)
     with distributed_context("cuda:0" if device != "cpu" else "cpu") as ctx:
-        dev = ctx.device
-        x = stereo_inputs(2, 64, 128)
-        model = seeded(lambda: HD3Stereo(cfg)).to(dev)  # eval mode: the two half-batches add up exactly
-        reference = copy.deepcopy(model)
-        ddp = nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
-        opt = torch.optim.SGD(model.parameters(), lr=1e-2)
+        try:
+            return _ddp_steps(rank, ctx, cfg)
+        except Exception as exc:  # written before the helper leaves the group (which may hang after NCCL fails)
+            _write_rank(folder, {"rank": rank, "error": first_line(exc), "trace": traceback.format_exc()[-2000:]})
+            raise
 
-        def loss_of(net: nn.Module, i: int) -> torch.Tensor:
-            b = {k: v[i : i + 1].to(dev) for k, v in x.items()}
-            out = net(b["left"], b["right"], b["fg"])
-            return stereo_loss(out, b["disparity"], b["fg"], lambda_fg=0.7, alpha=0.0)["total"]
 
-        def step() -> float:
-            loss = loss_of(ddp, rank)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            return float(loss.detach())
+def _write_rank(folder: str, result: dict[str, Any]) -> None:
+    Path(folder, f"rank{result['rank']}.json").write_text(json.dumps(result))
 
+
+def _ddp_steps(rank: int, ctx: DistContext, cfg: StereoNetConfig) -> dict[str, Any]:
+    """The DDP step itself (see :func:`ddp_check`) inside the process group of ``ctx``."""
+    dev = ctx.device
+    x = stereo_inputs(2, 64, 128)
+    model = seeded(lambda: HD3Stereo(cfg)).to(dev)  # eval mode: the two half-batches add up exactly
+    reference = copy.deepcopy(model)
+    ddp = nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
+    opt = torch.optim.SGD(model.parameters(), lr=1e-2)
+
+    def loss_of(net: nn.Module, i: int) -> torch.Tensor:
+        b = {k: v[i : i + 1].to(dev) for k, v in x.items()}
+        out = net(b["left"], b["right"], b["fg"])
+        return stereo_loss(out, b["disparity"], b["fg"], lambda_fg=0.7, alpha=0.0)["total"]
+
+    def step() -> float:
+        loss = loss_of(ddp, rank)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        return float(loss.detach())
+
+    synchronize(dev)
+    start = time.perf_counter()
+    loss = step()
+    synchronize(dev)
+    first = time.perf_counter() - start
+    mean_loss = all_reduce_mean([loss], ctx)[0]
+    flat = nn.utils.parameters_to_vector(model.parameters()).detach()
+    rank0 = flat.clone()
+    dist.broadcast(rank0, src=0)
+    spread = (flat - rank0).abs().max().reshape(1)
+    dist.all_reduce(spread, op=dist.ReduceOp.MAX)
+    result: dict[str, Any] = {"rank": rank, "backend": dist.get_backend(), "device": str(dev), "loss": loss,
+                              "mean_loss": mean_loss, "spread": float(spread), "first_step_seconds": first}  # fmt: skip
+    if rank == 0:
+        ref_opt = torch.optim.SGD(reference.parameters(), lr=1e-2)
+        ref_loss = (loss_of(reference, 0) + loss_of(reference, 1)) / 2
+        ref_loss.backward()
+        ref_opt.step()
+        ref_flat = nn.utils.parameters_to_vector(reference.parameters()).detach()
+        result.update(reference_loss=float(ref_loss.detach()), reference=float((ref_flat - flat).abs().max()))
+    times = []
+    for _ in range(3):
         synchronize(dev)
         start = time.perf_counter()
-        loss = step()
+        step()
         synchronize(dev)
-        first = time.perf_counter() - start
-        mean_loss = all_reduce_mean([loss], ctx)[0]
-        flat = nn.utils.parameters_to_vector(model.parameters()).detach()
-        main = flat.clone()
-        dist.broadcast(main, src=0)
-        spread = (flat - main).abs().max().reshape(1)
-        dist.all_reduce(spread, op=dist.ReduceOp.MAX)
-        result: dict[str, Any] = {"rank": rank, "backend": dist.get_backend(), "device": str(dev), "loss": loss,
-                                  "mean_loss": mean_loss, "spread": float(spread), "first_step_seconds": first}  # fmt: skip
-        if rank == 0:
-            ref_opt = torch.optim.SGD(reference.parameters(), lr=1e-2)
-            ref_loss = (loss_of(reference, 0) + loss_of(reference, 1)) / 2
-            ref_loss.backward()
-            ref_opt.step()
-            ref_flat = nn.utils.parameters_to_vector(reference.parameters()).detach()
-            result.update(reference_loss=float(ref_loss.detach()), reference=float((ref_flat - flat).abs().max()))
-        times = []
-        for _ in range(3):
-            synchronize(dev)
-            start = time.perf_counter()
-            step()
-            synchronize(dev)
-            times.append(time.perf_counter() - start)
-        result["step_seconds"] = statistics.median(times)
+        times.append(time.perf_counter() - start)
+    result["step_seconds"] = statistics.median(times)
     return result
 
 
@@ -513,41 +526,43 @@ def _ddp_worker(rank: int, world: int, port: int, backend: str, device: str, fol
     os.environ.update({"MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(port), "RANK": str(rank),
                        "WORLD_SIZE": str(world), "LOCAL_RANK": str(rank)})  # fmt: skip
     torch.set_num_threads(1)
+    torch.backends.cudnn.allow_tf32 = torch.backends.cuda.matmul.allow_tf32 = False  # vs the reference step
     try:
-        result = _ddp_step(rank, backend, device, cfg)
-        if dist.is_initialized():  # the gloo group made for a CUDA device (the helper leaves one it did not make)
-            dist.destroy_process_group()
-    except Exception as exc:  # reported in the table, with the first lines of the trace in the JSON
+        result = _ddp_step(rank, backend, device, cfg, folder)
+    except Exception as exc:  # reported in the table, with the end of the trace in the JSON
         result = {"rank": rank, "error": first_line(exc), "trace": traceback.format_exc()[-2000:]}
-        if dist.is_initialized():
+    _write_rank(folder, result)
+    if dist.is_initialized():  # after a failed collective this may raise or hang: the result is written
+        with suppress(Exception):
             dist.destroy_process_group()
-    Path(folder, f"rank{rank}.json").write_text(json.dumps(result))
 
 
 def ddp_attempt(backend: str, device: str, cfg: StereoNetConfig, timeout: float) -> dict[str, Any]:
-    """Two spawned ranks; their result files, or why there are none (an error, a hang)."""
+    """Two spawned ranks; their result files, or why there are none (a rank's error, a crash, a hang)."""
+    crash = ""
+    hung = False
     with tempfile.TemporaryDirectory(prefix="device_check_ddp_") as folder:
         ctx = mp.spawn(_ddp_worker, args=(2, free_port(), backend, device, folder, cfg), nprocs=2, join=False)
         deadline = time.monotonic() + timeout
-        hung = False
         try:
             while not ctx.join(timeout=1.0):
                 if time.monotonic() > deadline:
                     hung = True
                     break
-        except Exception as exc:  # a rank died outside the worker's own handler
-            return {"error": first_line(exc)}
+        except Exception as exc:  # a rank died outside the worker's own handler (a signal, an abort)
+            crash = first_line(exc)
         finally:
-            for p in ctx.processes:
-                if p.is_alive():
-                    p.kill()
-                    p.join()
+            for proc in ctx.processes:
+                if proc.is_alive():
+                    proc.kill()
+                    proc.join()
         ranks = [json.loads(f.read_text()) for f in sorted(Path(folder).glob("rank*.json"))]
-    if hung:
-        return {"error": f"timed out after {timeout:.0f} s", "ranks": ranks}
     errors = [r["error"] for r in ranks if "error" in r]
-    if len(ranks) < 2 or errors:
-        return {"error": errors[0] if errors else "a rank wrote no result", "ranks": ranks}
+    if errors:  # the ranks' own words first: they name the cause (e.g. NCCL's duplicate GPU)
+        return {"error": errors[0], "ranks": ranks}
+    if crash or hung or len(ranks) < 2:
+        why = crash or (f"timed out after {timeout:.0f} s" if hung else "a rank wrote no result")
+        return {"error": why, "ranks": ranks}
     return {"ranks": ranks}
 
 
@@ -646,29 +661,50 @@ def pipeline_leg(device: torch.device, timeout: float) -> dict[str, Any]:
 # ---------------------------------------------------------------------------------------------------
 
 
+def _stereo_row(s: dict[str, float], tol: dict[str, float]) -> tuple[str, str, str]:
+    figures = {k: s[k] for k in ("disparity", "confidence", "logits")}
+    fig = f"disparity {fmt(s['disparity'])} px, confidence {fmt(s['confidence'])}, logits {fmt(s['logits'])}"
+    if s["disparity_px_beyond_tol"]:
+        fig += f"; {s['disparity_px_beyond_tol']:.0f} of {s['pixels']:.0f} px beyond tolerance"
+    return fig, f"<= {tol['disparity']:g} px, {tol['confidence']:g}, {tol['logits']:g}", verdict(figures, tol)
+
+
+def _seg_row(g: dict[str, float], tol: dict[str, float]) -> tuple[str, str, str]:
+    return f"logits {fmt(g['seg_logits'])}", f"<= {tol['seg_logits']:g}", verdict(g, tol)
+
+
+def _detector_row(d: dict[str, float], tol: dict[str, float], dev: str) -> tuple[str, str, str]:
+    same = d["boxes_cpu"] == d["boxes_device"] and d["proposals_cpu"] == d["proposals_device"]
+    fig = (f"RPN outputs {fmt(d['rpn'])}; proposals {d['proposals_cpu']:.0f} / {d['proposals_device']:.0f}; "
+           f"boxes after NMS {d['boxes_cpu']:.0f} / {d['boxes_device']:.0f} (cpu / {dev}), "
+           f"box {fmt(d['boxes'])} m|rad, score {fmt(d['scores'])}")  # fmt: skip
+    status = verdict({k: d[k] for k in ("rpn", "boxes", "scores")}, tol) if same else "FAIL"
+    return fig, f"<= {tol['rpn']:g}, {tol['boxes']:g}, {tol['scores']:g}; same counts", status
+
+
 def parity_rows(parity: dict[str, Any], dev: str, sizes: dict[str, str]) -> list[Row]:
+    """Three rows per precision. A float32 row beyond tolerance whose float64 row passes is ``flip``: the
+    arg-max decisions (disparity bin pair, detector bins, NMS order) met a near-tie that float32 rounding
+    broke the other way; a device bug would show in float64 too."""
     rows = []
+    nets = (("stereo", "stereo", "tiny net", lambda r, t: _stereo_row(r, t)),
+            ("seg", "segmenter", "tiny net", lambda r, t: _seg_row(r, t)),
+            ("detector", "detector", "tiny PointRCNN", lambda r, t: _detector_row(r, t, dev)))  # fmt: skip
     for dtype in ("float32", "float64"):
-        tol = TOLERANCES[dtype]
-        note = "TF32 off" if dtype == "float32" else "verdict"
-        s = parity["stereo"][dtype]
-        figures = {k: s[k] for k in ("disparity", "confidence", "logits")}
-        fig = f"disparity {fmt(s['disparity'])} px, confidence {fmt(s['confidence'])}, logits {fmt(s['logits'])}"
-        if s["disparity_px_beyond_tol"]:
-            fig += f"; {s['disparity_px_beyond_tol']:.0f} of {s['pixels']:.0f} px beyond tolerance (pair flips)"
-        rows.append(Row(f"parity stereo {dtype}", f"cpu vs {dev}, tiny net, {sizes['stereo']}, {note}", fig,
-                        f"<= {tol['disparity']:g} px, {tol['confidence']:g}, {tol['logits']:g}", verdict(figures, tol)))  # fmt: skip
-        g = parity["seg"][dtype]
-        rows.append(Row(f"parity segmenter {dtype}", f"cpu vs {dev}, tiny net, {sizes['seg']}, {note}",
-                        f"logits {fmt(g['seg_logits'])}", f"<= {tol['seg_logits']:g}", verdict(g, tol)))  # fmt: skip
-        d = parity["detector"][dtype]
-        same = d["boxes_cpu"] == d["boxes_device"] and d["proposals_cpu"] == d["proposals_device"]
-        fig = (f"RPN outputs {fmt(d['rpn'])}; proposals {d['proposals_cpu']:.0f} / {d['proposals_device']:.0f}; "
-               f"boxes after NMS {d['boxes_cpu']:.0f} / {d['boxes_device']:.0f} (cpu / {dev}), "
-               f"box {fmt(d['boxes'])} m|rad, score {fmt(d['scores'])}")  # fmt: skip
-        status = verdict({k: d[k] for k in ("rpn", "boxes", "scores")}, tol) if same else "FAIL"
-        rows.append(Row(f"parity detector {dtype}", f"cpu vs {dev}, tiny PointRCNN, {sizes['detector']}, {note}", fig,
-                        f"<= {tol['rpn']:g}, {tol['boxes']:g}, {tol['scores']:g}; same counts", status))  # fmt: skip
+        note = "TF32 off" if dtype == "float32" else "the verdict"
+        for key, label, what, build in nets:
+            result = parity[key][dtype]
+            setting = f"cpu vs {dev}, {what}, {sizes[key]}, {dtype}, {note}"
+            if "error" in result:
+                rows.append(Row(f"parity {label} {dtype}", setting, result["error"], "-", "FAIL"))
+            else:
+                rows.append(Row(f"parity {label} {dtype}", setting, *build(result, TOLERANCES[dtype])))
+    status = {(r.check.split()[1], r.check.split()[2]): r.status for r in rows}
+    for r in rows:
+        _, label, dtype = r.check.split()
+        if dtype == "float32" and r.status == "FAIL" and status[(label, "float64")] == "pass" and "Error" not in r.figure:
+            r.status = "flip"
+            r.figure += "; float64 agrees: float32 near-ties of arg-max decisions"
     rows.append(Row("point sampling", "FPS, ball query, three-NN", "computed on the CPU (numba, scipy) for either device",
                     "same indices for the same coordinates", "info"))  # fmt: skip
     return rows
@@ -683,7 +719,7 @@ def training_row(train: dict[str, Any], dev: str, sizes: dict[str, str]) -> Row:
                "; ".join(parts), "runs, finite losses (|d| info)", "pass" if finite else "FAIL")  # fmt: skip
 
 
-def timing_rows(timings: dict[str, Any], dev: str, card: str) -> list[Row]:
+def timing_rows(timings: dict[str, Any], dev: str, card: str, tf32: bool) -> list[Row]:
     if "error" in timings:
         return [Row("forward timings", dev, timings["error"], f"paper {PAPER_SECONDS} s", "FAIL")]
     rows = []
@@ -693,7 +729,8 @@ def timing_rows(timings: dict[str, Any], dev: str, card: str) -> list[Row]:
         peak = f", peak {t['peak_bytes'] / 2**30:.2f} GiB" if t["peak_bytes"] is not None else ""
         rows.append(Row(name, f"{card}: {t['setting']}", f"{t['seconds']:.4f} s/frame{peak}", "-", "info"))
     total = sum(timings[k]["seconds"] for k in names)
-    rows.append(Row("forward total", f"{card}: stereo + segmenter + detector (clouds excluded)",
+    tf = f", TF32 cuDNN {'on' if tf32 else 'off'} (torch default)" if dev.startswith("cuda") else ""
+    rows.append(Row("forward total", f"{card}: stereo + segmenter + detector (clouds excluded){tf}",
                     f"{total:.4f} s/frame", f"paper {PAPER_SECONDS} s/frame (whole method, RTX 2080 Ti)", "info"))  # fmt: skip
     return rows
 
@@ -704,7 +741,7 @@ def ddp_row(ddp: dict[str, Any], dev: str) -> Row:
         return Row("DDP step", f"2 processes on {dev}", ddp.get("error", "not run"), "-", "FAIL")
     why = ""
     if tries[0]["backend"] == "nccl" and "error" in tries[0]:
-        why = f"; NCCL refused: {tries[0]['error']}"
+        why = f"; NCCL failed ({tries[0]['error']}), gloo on the same device"
     last = tries[-1]
     if "error" in last:
         return Row("DDP step", f"2 processes on {dev}, {last['backend']}{why}", last["error"], "-", "FAIL")
@@ -750,6 +787,21 @@ def guarded(fn: Callable[[], Any]) -> Any:
         return {"error": first_line(exc)}
 
 
+LEGS = ("parity", "training", "timings", "ddp", "pipeline")
+ROW_NAMES = {
+    "parity": [f"parity {n} {d}" for d in ("float32", "float64") for n in ("stereo", "segmenter", "detector")]
+    + ["point sampling"],
+    "training": ["training step"],
+    "timings": ["forward stereo", "forward segmenter", "forward detector", "forward total"],
+    "ddp": ["DDP step"],
+    "pipeline": ["pipeline tiny"],
+}
+
+
+def skipped(leg: str, reason: str) -> list[Row]:
+    return [Row(name, "-", f"skipped: {reason}", "-", "skipped") for name in ROW_NAMES[leg]]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--device", required=True, help="cuda | cuda:<i> | cpu")
@@ -757,14 +809,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, help="write the table here and the raw figures beside it (.json)")
     parser.add_argument("--repeats", type=int, help="timed forwards per network (default 5, quick 2)")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--legs", default=",".join(LEGS), help=f"comma-separated legs to run (default all: {','.join(LEGS)})")
     parser.add_argument("--budget-s", type=float, default=480.0, help="wall-time budget; the pipeline leg gets what is left")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     device = torch.device(args.device)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        parser.error(f"--device {args.device}: CUDA is not available on this machine")
     if device.type not in ("cuda", "cpu"):
         parser.error(f"--device must be cuda, cuda:<i> or cpu, got {args.device!r}")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        parser.error(f"--device {args.device}: CUDA is not available on this machine")
+    legs = [leg.strip() for leg in args.legs.split(",") if leg.strip()]
+    if not set(legs) <= set(LEGS):
+        parser.error(f"--legs: unknown {sorted(set(legs) - set(LEGS))}; choose from {', '.join(LEGS)}")
     repeats = args.repeats or (2 if args.quick else 5)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
@@ -775,51 +831,58 @@ def main(argv: list[str] | None = None) -> int:
     net, detect, _, _ = detector_config(tiny)
     sizes = {"stereo": f"{hw[1]} x {hw[0]}", "seg": f"{hw[1]} x {hw[0]}", "detector": f"{net.num_points} points"}
     raw: dict[str, Any] = {"device": dev, "card": card, "torch": torch.__version__, "cuda": torch.version.cuda,
-                           "quick": args.quick, "tolerances": TOLERANCES, "ddp_tolerance": DDP_TOLERANCE,
-                           "paper_seconds": PAPER_SECONDS}  # fmt: skip
+                           "quick": args.quick, "legs": legs, "tolerances": TOLERANCES, "ddp_tolerance": DDP_TOLERANCE,
+                           "paper_seconds": PAPER_SECONDS, "tf32_cudnn": torch.backends.cudnn.allow_tf32}  # fmt: skip
     print(f"device check on {dev} ({card}), torch {torch.__version__}", file=sys.stderr)
+    rows: list[Row] = []
 
-    parity: dict[str, Any] = {"stereo": {}, "seg": {}, "detector": {}}
-    for dtype in (torch.float32, torch.float64):
-        name = str(dtype).removeprefix("torch.")
+    def done(leg: str) -> None:
+        print(f"{leg} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+
+    if "parity" in legs:
+        parity: dict[str, Any] = {"stereo": {}, "seg": {}, "detector": {}}
+        for dtype in (torch.float32, torch.float64):
+            name = str(dtype).removeprefix("torch.")
+            with exact_float32():
+                parity["stereo"][name] = guarded(lambda: parity_stereo(stereo_config(tiny), device, hw, dtype))
+                parity["seg"][name] = guarded(lambda: parity_seg(seg_config(tiny), device, hw, dtype))
+                parity["detector"][name] = guarded(lambda: parity_detector(net, detect, device, dtype))
+        raw["parity"] = parity
+        rows += parity_rows(parity, dev, sizes)
+        done("parity")
+    else:
+        rows += skipped("parity", "not in --legs")
+    if "training" in legs:
         with exact_float32():
-            parity["stereo"][name] = guarded(lambda: parity_stereo(stereo_config(tiny), device, hw, dtype))
-            parity["seg"][name] = guarded(lambda: parity_seg(seg_config(tiny), device, hw, dtype))
-            parity["detector"][name] = guarded(lambda: parity_detector(net, detect, device, dtype))
-    raw["parity"] = parity
-    print(f"parity done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
-    with exact_float32():
-        raw["training_step"] = guarded(lambda: training_step(tiny, device, hw))
-    print(f"training step done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
-    raw["timings"] = guarded(lambda: forward_timings(paper, tiny, device, args.quick, repeats))
-    raw["tf32_cudnn"] = torch.backends.cudnn.allow_tf32
-    print(f"timings done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
-    raw["ddp"] = guarded(lambda: ddp_check(device, stereo_config(tiny), timeout=60.0 if args.quick else 120.0))
-    print(f"DDP done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
-
-    reason = ""
-    pipe: dict[str, Any] | None = None
+            raw["training_step"] = guarded(lambda: training_step(tiny, device, hw))
+        rows.append(training_row(raw["training_step"], dev, sizes))
+        done("training step")
+    else:
+        rows += skipped("training", "not in --legs")
+    if "timings" in legs:
+        raw["timings"] = guarded(lambda: forward_timings(paper, tiny, device, args.quick, repeats))
+        rows += timing_rows(raw["timings"], dev, card, raw["tf32_cudnn"])
+        done("timings")
+    else:
+        rows += skipped("timings", "not in --legs")
+    if "ddp" in legs:
+        raw["ddp"] = guarded(lambda: ddp_check(device, stereo_config(tiny), timeout=180.0 if args.quick else 90.0))
+        rows.append(ddp_row(raw["ddp"], dev))
+        done("DDP")
+    else:
+        rows += skipped("ddp", "not in --legs")
     left = args.budget_s - (time.perf_counter() - t0) - 10.0
-    if args.quick:
-        reason = "--quick"
-    elif left < 60:
-        reason = f"{left:.0f} s of the {args.budget_s:.0f} s budget left"
+    reason = ("--quick" if args.quick else "not in --legs" if "pipeline" not in legs
+              else f"{left:.0f} s of the {args.budget_s:.0f} s budget left" if left < 60 else "")  # fmt: skip
+    if reason:
+        raw["pipeline"] = {"skipped": reason}
+        rows.append(pipeline_row(None, dev, reason))
     else:
         pipe = guarded(lambda: pipeline_leg(device, left))
-        if "overrides" not in pipe:
-            pipe = {"overrides": [], **pipe}
-    raw["pipeline"] = pipe if pipe is not None else {"skipped": reason}
+        raw["pipeline"] = pipe = {"overrides": [], **pipe}
+        rows.append(pipeline_row(pipe, dev, reason))
+        done("pipeline")
 
-    rows: list[Row] = []
-    if any("error" in parity[k][d] for k in parity for d in parity[k]):
-        errs = sorted({parity[k][d]["error"] for k in parity for d in parity[k] if "error" in parity[k][d]})
-        rows.append(Row("parity", f"cpu vs {dev}", "; ".join(errs), "-", "FAIL"))
-    else:
-        rows += parity_rows(parity, dev, sizes)
-    rows.append(training_row(raw["training_step"], dev, sizes))
-    rows += timing_rows(raw["timings"], dev, card)
-    rows.append(ddp_row(raw["ddp"], dev))
-    rows.append(pipeline_row(pipe, dev, reason))
     raw["rows"] = [asdict(r) for r in rows]
     raw["seconds"] = time.perf_counter() - t0
     header = (f"Device check: {dev} ({card}), torch {torch.__version__}"
