@@ -830,6 +830,7 @@ stages:
       - pipeline/report/experiments.py
       - pipeline/report/figures.py
       - pipeline/report/paper.py
+      - pipeline/report/results.py
       - pipeline/report/scenes.py
       - pipeline/report/tables.py
       - pipeline/report/write.py

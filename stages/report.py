@@ -22,6 +22,9 @@ this run (:func:`pipeline.report.experiments.comparison_partner`: same data and 
 disparity is read from the DVC cache at its commit (``dvc.api.DVCFileSystem``: the val split of
 ``<paths.disparity_dir>/car.zarr`` only), so nothing needs to be applied or checked out. Without a
 second disparity the figure is skipped, saying so.
+
+Whatever it reports, it also writes ``results.md``: the workspace run's headline numbers beside the stereo
+baselines (:func:`pipeline.report.results.results_table` of the metrics in ``paths.metrics_dir``).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.report.experiments import SPLIT_KEY, Experiment, comparison_partner, from_exp_show, from_files
+from pipeline.report.results import load_metrics, results_table
 from pipeline.report.scenes import SceneInputs
 from pipeline.report.write import write_report
 from stages.config import PathsConfig, load_section, params_path, read_params, stage_parser
@@ -65,6 +69,7 @@ def experiments(args: Any, params_file: Path, metrics_dir: str) -> list[Experime
 
 
 EXP_SHOW_COPY = "experiments.json"  # with --exp-show: that file, copied into the report folder
+RESULTS = "results.md"  # this run's headline numbers beside the baselines (the README embeds the same table)
 COMPARE_GROUP = "car"  # Fig. 1 shows one car
 COMPARE_SPLIT = "val"
 LABELS = {True: "split decoders", False: "single decoder"}
@@ -162,6 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     candidates = exps if (args.all_experiments or args.exp_show or not args.compare_with) else exp_show()
     with scene_inputs(args, params, paths, cfg, workspace, candidates) as scenes:
         summary = write_report(exps, cfg.dir, figures_of=workspace, plots_dir=paths.plots_dir, scenes=scenes)
+    (Path(cfg.dir) / RESULTS).write_text(results_table(load_metrics(paths.metrics_dir)))
     if shown is not None:  # the report's input beside it, so every row can be traced from the folder alone
         (Path(cfg.dir) / EXP_SHOW_COPY).write_text(shown)
     print(f"report: {len(exps)} experiment(s), tables {', '.join(summary['tables']) or 'none'}, figures "
