@@ -1,0 +1,131 @@
+"""The README is a guide of at most 350 lines whose results table is the one the metrics render; every study
+under docs/experiments/ opens with its command, commit, machine and date; the README's links into docs/ resolve.
+Pure and fast: files and the library only, no subprocess, no dvc."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from pipeline.report.results import BEGIN, END, load_metrics, results_block, results_table
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+EXPERIMENTS = ROOT / "docs" / "experiments"
+MAX_README_LINES = 350
+# the fixed header of a study: these four lines, in this order, right after its title
+HEADER = (
+    re.compile(r"^- Command: \S.*$"),
+    re.compile(r"^- Commit: .*`[0-9a-f]{7,40}`.*$"),
+    re.compile(r"^- Machine: \S.*$"),
+    re.compile(r"^- Date: \d{4}-\d{2}-\d{2}( to \d{4}-\d{2}-\d{2})?$"),
+)
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def _readme() -> str:
+    return README.read_text()
+
+
+def _studies() -> list[Path]:
+    return sorted(p for p in EXPERIMENTS.glob("*.md") if p.name != "README.md")
+
+
+def test_readme_is_at_most_350_lines() -> None:
+    n = len(_readme().splitlines())
+    assert n <= MAX_README_LINES, f"README.md has {n} lines; at most {MAX_README_LINES} (move narratives to docs/)"
+
+
+def test_readme_results_block_is_the_rendered_table() -> None:
+    text = _readme()
+    assert text.count(BEGIN) == 1 and text.count(END) == 1, "README lacks the results markers"
+    block = text[text.index(BEGIN) : text.index(END) + len(END)]
+    assert block == results_block(load_metrics(ROOT / "data" / "metrics")), (
+        "README's results table is stale: paste results_block(load_metrics('data/metrics')) "
+        "from pipeline.report.results between the markers"
+    )
+
+
+def test_committed_results_md_is_the_rendered_table() -> None:
+    committed = (ROOT / "data" / "report" / "results.md").read_text()
+    assert committed == results_table(load_metrics(ROOT / "data" / "metrics"))
+
+
+def _metrics(net: float, sgbm: float) -> dict[str, object]:
+    tree = {"epe_subsets": {"all": net, "fg": net, "fg_far": net}}
+    base = {"epe_subsets": {"all": sgbm, "fg": sgbm, "fg_far": sgbm}}
+    return {"stereo": {**tree, "classes": ["Car"], "settings": {"split": "val", "far_depth_m": 20.0},
+                       "baselines": {"sgbm": base, "row_median": {}, "constant": {}}}}  # fmt: skip
+
+
+def test_results_table_says_plainly_where_the_network_loses() -> None:
+    losing = results_table(_metrics(net=3.0, sgbm=2.0))
+    row = next(line for line in losing.splitlines() if line.startswith("| EPE, Car pixels beyond 20 m (px)"))
+    assert row.split(" | ")[1:3] == ["3.00", "2.00"] and "**loses** to StereoSGBM (2.00)" in row
+    winning = results_table(_metrics(net=1.0, sgbm=2.0))
+    assert "loses" not in winning and "| EPE, all pixels (px) | 1.00 | 2.00 | -- | -- | beats StereoSGBM |" in winning
+
+
+def test_results_table_names_its_metrics_and_survives_missing_files() -> None:
+    table = results_table(load_metrics(ROOT / "data" / "metrics"))
+    for needle in ("R40", "R11", "3D IoU 0.5", "AP3D@0.7", "(px)", "val split", "ground truth", "D1"):
+        assert needle in table, needle
+    assert results_table({}).startswith("| metric |") and "no metrics" in results_table({})
+    only_stereo = results_table({"stereo": {"epe_subsets": {"all": 1.5}}})
+    assert "| EPE, all pixels (px) | 1.50 | -- | -- | -- | -- |" in only_stereo and "AP3D" not in only_stereo
+
+
+def test_every_study_opens_with_command_commit_machine_and_date() -> None:
+    studies = _studies()
+    assert len(studies) >= 10
+    for path in studies:
+        lines = path.read_text().splitlines()
+        assert lines[0].startswith("# ") and lines[1] == "", f"{path.name}: a title, then a blank line"
+        for pattern, line in zip(HEADER, lines[2:6], strict=True):
+            assert pattern.match(line), f"{path.name}: header line {line!r} does not match {pattern.pattern}"
+
+
+def test_the_experiments_index_lists_every_study_once() -> None:
+    index = (EXPERIMENTS / "README.md").read_text()
+    listed = [m for m in LINK.findall(index) if not m.startswith("..")]
+    assert sorted(listed) == sorted(p.name for p in _studies())
+
+
+@pytest.mark.parametrize("doc", ["README.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").rglob("*.md"))])
+def test_relative_links_resolve(doc: str) -> None:
+    path = ROOT / doc
+    for target in LINK.findall(path.read_text()):
+        if re.match(r"[a-z]+:", target) or target.startswith("#"):
+            continue
+        file = target.split("#", 1)[0]
+        assert (path.parent / file).exists(), f"{doc}: link {target} does not resolve"
+
+
+def test_readme_links_to_the_docs() -> None:
+    targets = {t.split("#", 1)[0] for t in LINK.findall(_readme())}
+    for doc in ("docs/metrics.md", "docs/architecture.md", "docs/experiments/README.md"):
+        assert doc in targets, f"README does not link {doc}"
+
+
+def test_report_stage_writes_results_md(tmp_path: Path) -> None:
+    import json
+
+    import yaml
+
+    from stages import report as report_stage
+
+    metrics = tmp_path / "metrics"
+    metrics.mkdir()
+    for name in ("stereo", "detection"):
+        (metrics / f"{name}.json").write_text((ROOT / "data" / "metrics" / f"{name}.json").read_text())
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params["paths"] = {k: str(tmp_path / k) for k in params["paths"]}  # nothing there but the metrics
+    params["paths"]["metrics_dir"] = str(metrics)
+    params["report"] = {**params["report"], "dir": str(tmp_path / "report"), "bev_frames": 0}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    assert report_stage.main(["--params", str(tmp_path / "params.yaml")]) == 0
+    written = (tmp_path / "report" / "results.md").read_text()
+    assert written == results_table({k: json.loads((metrics / f"{k}.json").read_text()) for k in ("stereo", "detection")})
+    assert written == (ROOT / "data" / "report" / "results.md").read_text()
