@@ -5,27 +5,25 @@
 # restore that run's model instead of training it again. A killed training resumes from its
 # checkpoints (paths.checkpoints_dir, never a declared output) with the same weights, and writes back
 # the dvclive history each checkpoint keeps (DVC removes a stage's outputs before it runs it).
+#
+# A stage's deps: its data inputs first (written by hand, quoted), then the project modules its command
+# imports, one package per line. Those are generated from the import closure, never edited by hand:
+#
+#     python -m tests.stage_deps --write    # after any change to what a stage imports
+#
+# (tests/test_stage_deps.py fails while they are stale: a missing module would leave a stage "up to
+# date" after an edit to it, an extra one would re-run it for edits it never sees).
 stages:
   synthesize:
     cmd: python -m stages.synthesize
-    deps:
-      - pipeline/synth
-      - pipeline/__init__.py
-      - pipeline/geometry/__init__.py
-      - pipeline/geometry/boxes.py
-      - pipeline/geometry/calibration.py
-      - pipeline/geometry/frames.py
-      - pipeline/kitti/__init__.py
-      - pipeline/kitti/calib.py
-      - pipeline/kitti/errors.py
-      - pipeline/kitti/images.py
-      - pipeline/kitti/labels.py
-      - pipeline/kitti/layout.py
-      - pipeline/kitti/planes.py
-      - pipeline/kitti/velodyne.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/synthesize.py
+    deps: [
+      pipeline/__init__.py,
+      pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+      pipeline/geometry/frames.py,
+      pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/images.py,
+      pipeline/kitti/labels.py, pipeline/kitti/layout.py, pipeline/kitti/planes.py, pipeline/kitti/velodyne.py,
+      pipeline/synth,
+      stages/__init__.py, stages/config.py, stages/synthesize.py]
     params:
       - data.name
       - data.synth
@@ -34,29 +32,14 @@ stages:
 
   ingest:
     cmd: python -m stages.ingest
-    deps:
-      - ${data.root}
-      - pipeline/__init__.py
-      - pipeline/geometry/__init__.py
-      - pipeline/geometry/calibration.py
-      - pipeline/geometry/frames.py
-      - pipeline/kitti/__init__.py
-      - pipeline/kitti/calib.py
-      - pipeline/kitti/errors.py
-      - pipeline/kitti/frame.py
-      - pipeline/kitti/images.py
-      - pipeline/kitti/ingest.py
-      - pipeline/kitti/labels.py
-      - pipeline/kitti/layout.py
-      - pipeline/kitti/planes.py
-      - pipeline/kitti/velodyne.py
-      - pipeline/parallel.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/ingest.py
+    deps: ["${data.root}",
+      pipeline/__init__.py, pipeline/parallel.py, pipeline/store.py,
+      pipeline/geometry/__init__.py, pipeline/geometry/calibration.py, pipeline/geometry/frames.py,
+      pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/frame.py,
+      pipeline/kitti/images.py, pipeline/kitti/ingest.py, pipeline/kitti/labels.py, pipeline/kitti/layout.py,
+      pipeline/kitti/planes.py, pipeline/kitti/velodyne.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      stages/__init__.py, stages/config.py, stages/ingest.py]
     params:
       - data.splits
       - profile.shard_mb
@@ -65,28 +48,14 @@ stages:
 
   depth_gt:
     cmd: python -m stages.depth_gt
-    deps:
-      - ${paths.frames}
-      - pipeline/__init__.py
-      - pipeline/depth/__init__.py
-      - pipeline/depth/completion.py
-      - pipeline/depth/disparity.py
-      - pipeline/depth/ground_truth.py
-      - pipeline/depth/ip_basic.py
-      - pipeline/depth/kernels.py
-      - pipeline/depth/projection.py
-      - pipeline/framewise.py
-      - pipeline/geometry/__init__.py
-      - pipeline/geometry/calibration.py
-      - pipeline/geometry/frames.py
-      - pipeline/jsonio.py
-      - pipeline/parallel.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/depth_gt.py
+    deps: ["${paths.frames}",
+      pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/store.py,
+      pipeline/depth/__init__.py, pipeline/depth/completion.py, pipeline/depth/disparity.py,
+      pipeline/depth/ground_truth.py, pipeline/depth/ip_basic.py, pipeline/depth/kernels.py,
+      pipeline/depth/projection.py,
+      pipeline/geometry/__init__.py, pipeline/geometry/calibration.py, pipeline/geometry/frames.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      stages/__init__.py, stages/config.py, stages/depth_gt.py]
     params:
       - depth_gt
       - profile.shard_mb
@@ -98,28 +67,14 @@ stages:
 
   mask_gt:
     cmd: python -m stages.mask_gt
-    deps:
-      - ${paths.frames}
-      - ${paths.depth_gt}
-      - pipeline/__init__.py
-      - pipeline/framewise.py
-      - pipeline/geometry/__init__.py
-      - pipeline/geometry/boxes.py
-      - pipeline/geometry/calibration.py
-      - pipeline/geometry/frames.py
-      - pipeline/jsonio.py
-      - pipeline/kitti/__init__.py
-      - pipeline/kitti/errors.py
-      - pipeline/kitti/labels.py
-      - pipeline/masks/__init__.py
-      - pipeline/masks/gt.py
-      - pipeline/parallel.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/mask_gt.py
+    deps: ["${paths.frames}", "${paths.depth_gt}",
+      pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/store.py,
+      pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+      pipeline/geometry/frames.py,
+      pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
+      pipeline/masks/__init__.py, pipeline/masks/gt.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      stages/__init__.py, stages/config.py, stages/mask_gt.py]
     params:
       - mask_gt
       - profile.shard_mb
@@ -133,51 +88,22 @@ stages:
     foreach: ${profile.stereo_groups}
     do:
       cmd: python -m stages.train_stereo --group ${item}
-      deps:
-        - ${paths.frames}
-        - ${paths.depth_gt}
-        - ${paths.masks_gt}
-        - pipeline/__init__.py
-        - pipeline/eval/__init__.py
-        - pipeline/eval/depth.py
-        - pipeline/eval/stereo.py
-        - pipeline/framewise.py
-        - pipeline/geometry/__init__.py
-        - pipeline/geometry/boxes.py
-        - pipeline/geometry/calibration.py
-        - pipeline/geometry/frames.py
-        - pipeline/kitti/__init__.py
-        - pipeline/kitti/errors.py
-        - pipeline/kitti/labels.py
-        - pipeline/masks/__init__.py
-        - pipeline/masks/gt.py
-        - pipeline/parallel.py
-        - pipeline/stereo/__init__.py
-        - pipeline/stereo/backbone.py
-        - pipeline/stereo/checkpoint.py
-        - pipeline/stereo/correlation.py
-        - pipeline/stereo/decoder.py
-        - pipeline/stereo/density.py
-        - pipeline/stereo/images.py
-        - pipeline/stereo/inference.py
-        - pipeline/stereo/losses.py
-        - pipeline/stereo/model.py
-        - pipeline/stereo/persist.py
-        - pipeline/stereo/training_data.py
-        - pipeline/store.py
-        - pipeline/synth/__init__.py
-        - pipeline/synth/config.py
-        - pipeline/train/__init__.py
-        - pipeline/train/checkpoint.py
-        - pipeline/train/data.py
-        - pipeline/train/distributed.py
-        - pipeline/train/errors.py
-        - pipeline/train/live.py
-        - pipeline/train/loop.py
-        - pipeline/train/seeding.py
-        - stages/__init__.py
-        - stages/config.py
-        - stages/train_stereo.py
+      deps: ["${paths.frames}", "${paths.depth_gt}", "${paths.masks_gt}",
+        pipeline/__init__.py, pipeline/framewise.py, pipeline/parallel.py, pipeline/store.py,
+        pipeline/eval/__init__.py, pipeline/eval/depth.py, pipeline/eval/stereo.py,
+        pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+        pipeline/geometry/frames.py,
+        pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
+        pipeline/masks/__init__.py, pipeline/masks/gt.py,
+        pipeline/stereo/__init__.py, pipeline/stereo/backbone.py, pipeline/stereo/checkpoint.py,
+        pipeline/stereo/correlation.py, pipeline/stereo/decoder.py, pipeline/stereo/density.py,
+        pipeline/stereo/images.py, pipeline/stereo/inference.py, pipeline/stereo/losses.py, pipeline/stereo/model.py,
+        pipeline/stereo/persist.py, pipeline/stereo/training_data.py,
+        pipeline/synth/__init__.py, pipeline/synth/config.py,
+        pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
+        pipeline/train/distributed.py, pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py,
+        pipeline/train/seeding.py,
+        stages/__init__.py, stages/config.py, stages/train_stereo.py]
       params:
         - seed
         - stereo
@@ -200,55 +126,23 @@ stages:
     foreach: ${fanout.shards}
     do:
       cmd: python -m stages.infer_stereo --shard ${item}
-      deps:
-        - ${paths.frames}
-        - ${masks.store}
-        - ${paths.stereo_models}
-        - pipeline/__init__.py
-        - pipeline/eval/__init__.py
-        - pipeline/eval/depth.py
-        - pipeline/eval/stereo.py
-        - pipeline/eval/stereo_baselines.py
-        - pipeline/framewise.py
-        - pipeline/geometry/__init__.py
-        - pipeline/geometry/boxes.py
-        - pipeline/geometry/calibration.py
-        - pipeline/geometry/frames.py
-        - pipeline/jsonio.py
-        - pipeline/kitti/__init__.py
-        - pipeline/kitti/errors.py
-        - pipeline/kitti/labels.py
-        - pipeline/masks/__init__.py
-        - pipeline/masks/gt.py
-        - pipeline/parallel.py
-        - pipeline/shards.py
-        - pipeline/stereo/__init__.py
-        - pipeline/stereo/backbone.py
-        - pipeline/stereo/checkpoint.py
-        - pipeline/stereo/correlation.py
-        - pipeline/stereo/decoder.py
-        - pipeline/stereo/density.py
-        - pipeline/stereo/images.py
-        - pipeline/stereo/inference.py
-        - pipeline/stereo/losses.py
-        - pipeline/stereo/model.py
-        - pipeline/stereo/persist.py
-        - pipeline/stereo/run.py
-        - pipeline/store.py
-        - pipeline/synth/__init__.py
-        - pipeline/synth/config.py
-        - pipeline/train/__init__.py
-        - pipeline/train/checkpoint.py
-        - pipeline/train/data.py
-        - pipeline/train/distributed.py
-        - pipeline/train/errors.py
-        - pipeline/train/live.py
-        - pipeline/train/loop.py
-        - pipeline/train/seeding.py
-        - stages/__init__.py
-        - stages/config.py
-        - stages/fanout.py
-        - stages/infer_stereo.py
+      deps: ["${paths.frames}", "${masks.store}", "${paths.stereo_models}",
+        pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/shards.py,
+        pipeline/store.py,
+        pipeline/eval/__init__.py, pipeline/eval/depth.py, pipeline/eval/stereo.py, pipeline/eval/stereo_baselines.py,
+        pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+        pipeline/geometry/frames.py,
+        pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
+        pipeline/masks/__init__.py, pipeline/masks/gt.py,
+        pipeline/stereo/__init__.py, pipeline/stereo/backbone.py, pipeline/stereo/checkpoint.py,
+        pipeline/stereo/correlation.py, pipeline/stereo/decoder.py, pipeline/stereo/density.py,
+        pipeline/stereo/images.py, pipeline/stereo/inference.py, pipeline/stereo/losses.py, pipeline/stereo/model.py,
+        pipeline/stereo/persist.py, pipeline/stereo/run.py,
+        pipeline/synth/__init__.py, pipeline/synth/config.py,
+        pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
+        pipeline/train/distributed.py, pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py,
+        pipeline/train/seeding.py,
+        stages/__init__.py, stages/config.py, stages/fanout.py, stages/infer_stereo.py]
       params:
         - fanout
         - masks
@@ -261,57 +155,22 @@ stages:
 
   infer_stereo:
     cmd: python -m stages.infer_stereo --merge
-    deps:
-      - ${paths.frames}
-      - ${paths.depth_gt}
-      - ${paths.masks_gt}
-      - ${masks.store}
-      - ${paths.disparity_dir}_shards
-      - pipeline/__init__.py
-      - pipeline/eval/__init__.py
-      - pipeline/eval/depth.py
-      - pipeline/eval/stereo.py
-      - pipeline/eval/stereo_baselines.py
-      - pipeline/framewise.py
-      - pipeline/geometry/__init__.py
-      - pipeline/geometry/boxes.py
-      - pipeline/geometry/calibration.py
-      - pipeline/geometry/frames.py
-      - pipeline/jsonio.py
-      - pipeline/kitti/__init__.py
-      - pipeline/kitti/errors.py
-      - pipeline/kitti/labels.py
-      - pipeline/masks/__init__.py
-      - pipeline/masks/gt.py
-      - pipeline/parallel.py
-      - pipeline/shards.py
-      - pipeline/stereo/__init__.py
-      - pipeline/stereo/backbone.py
-      - pipeline/stereo/checkpoint.py
-      - pipeline/stereo/correlation.py
-      - pipeline/stereo/decoder.py
-      - pipeline/stereo/density.py
-      - pipeline/stereo/images.py
-      - pipeline/stereo/inference.py
-      - pipeline/stereo/losses.py
-      - pipeline/stereo/model.py
-      - pipeline/stereo/persist.py
-      - pipeline/stereo/run.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - pipeline/train/__init__.py
-      - pipeline/train/checkpoint.py
-      - pipeline/train/data.py
-      - pipeline/train/distributed.py
-      - pipeline/train/errors.py
-      - pipeline/train/live.py
-      - pipeline/train/loop.py
-      - pipeline/train/seeding.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/fanout.py
-      - stages/infer_stereo.py
+    deps: ["${paths.frames}", "${paths.depth_gt}", "${paths.masks_gt}", "${masks.store}", "${paths.disparity_dir}_shards",
+      pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/shards.py,
+      pipeline/store.py,
+      pipeline/eval/__init__.py, pipeline/eval/depth.py, pipeline/eval/stereo.py, pipeline/eval/stereo_baselines.py,
+      pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+      pipeline/geometry/frames.py,
+      pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
+      pipeline/masks/__init__.py, pipeline/masks/gt.py,
+      pipeline/stereo/__init__.py, pipeline/stereo/backbone.py, pipeline/stereo/checkpoint.py,
+      pipeline/stereo/correlation.py, pipeline/stereo/decoder.py, pipeline/stereo/density.py,
+      pipeline/stereo/images.py, pipeline/stereo/inference.py, pipeline/stereo/losses.py, pipeline/stereo/model.py,
+      pipeline/stereo/persist.py, pipeline/stereo/run.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py, pipeline/train/distributed.py,
+      pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py, pipeline/train/seeding.py,
+      stages/__init__.py, stages/config.py, stages/fanout.py, stages/infer_stereo.py]
     params:
       - fanout
       - masks
@@ -333,27 +192,13 @@ stages:
 
   train_seg:
     cmd: python -m stages.train_seg
-    deps:
-      - ${paths.frames}
-      - ${paths.masks_gt}
-      - pipeline/__init__.py
-      - pipeline/masks/__init__.py
-      - pipeline/masks/segment.py
-      - pipeline/masks/segnet.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - pipeline/train/__init__.py
-      - pipeline/train/checkpoint.py
-      - pipeline/train/data.py
-      - pipeline/train/distributed.py
-      - pipeline/train/errors.py
-      - pipeline/train/live.py
-      - pipeline/train/loop.py
-      - pipeline/train/seeding.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/train_seg.py
+    deps: ["${paths.frames}", "${paths.masks_gt}",
+      pipeline/__init__.py, pipeline/store.py,
+      pipeline/masks/__init__.py, pipeline/masks/segment.py, pipeline/masks/segnet.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py, pipeline/train/distributed.py,
+      pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py, pipeline/train/seeding.py,
+      stages/__init__.py, stages/config.py, stages/train_seg.py]
     params:
       - seed
       - profile.seg
@@ -371,29 +216,14 @@ stages:
     foreach: ${masks.run_segment}
     do:
       cmd: python -m stages.segment
-      deps:
-        - ${paths.frames}
-        - ${paths.masks_gt}
-        - ${paths.seg_model}
-        - pipeline/__init__.py
-        - pipeline/jsonio.py
-        - pipeline/masks/__init__.py
-        - pipeline/masks/segment.py
-        - pipeline/masks/segnet.py
-        - pipeline/store.py
-        - pipeline/synth/__init__.py
-        - pipeline/synth/config.py
-        - pipeline/train/__init__.py
-        - pipeline/train/checkpoint.py
-        - pipeline/train/data.py
-        - pipeline/train/distributed.py
-        - pipeline/train/errors.py
-        - pipeline/train/live.py
-        - pipeline/train/loop.py
-        - pipeline/train/seeding.py
-        - stages/__init__.py
-        - stages/config.py
-        - stages/segment.py
+      deps: ["${paths.frames}", "${paths.masks_gt}", "${paths.seg_model}",
+        pipeline/__init__.py, pipeline/jsonio.py, pipeline/store.py,
+        pipeline/masks/__init__.py, pipeline/masks/segment.py, pipeline/masks/segnet.py,
+        pipeline/synth/__init__.py, pipeline/synth/config.py,
+        pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
+        pipeline/train/distributed.py, pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py,
+        pipeline/train/seeding.py,
+        stages/__init__.py, stages/config.py, stages/segment.py]
       params:
         - masks.name
         - segment
@@ -410,25 +240,12 @@ stages:
     foreach: ${masks.run_external}
     do:
       cmd: python -m stages.masks_external
-      deps:
-        - ${masks.external_dir}
-        - ${paths.frames}
-        - pipeline/__init__.py
-        - pipeline/framewise.py
-        - pipeline/jsonio.py
-        - pipeline/kitti/__init__.py
-        - pipeline/kitti/errors.py
-        - pipeline/kitti/images.py
-        - pipeline/kitti/labels.py
-        - pipeline/masks/__init__.py
-        - pipeline/masks/external.py
-        - pipeline/parallel.py
-        - pipeline/store.py
-        - pipeline/synth/__init__.py
-        - pipeline/synth/config.py
-        - stages/__init__.py
-        - stages/config.py
-        - stages/masks_external.py
+      deps: ["${masks.external_dir}", "${paths.frames}",
+        pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/store.py,
+        pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/images.py, pipeline/kitti/labels.py,
+        pipeline/masks/__init__.py, pipeline/masks/external.py,
+        pipeline/synth/__init__.py, pipeline/synth/config.py,
+        stages/__init__.py, stages/config.py, stages/masks_external.py]
       params:
         - masks.name
         - masks.external_dir
@@ -444,42 +261,18 @@ stages:
     foreach: ${fanout.shards}
     do:
       cmd: python -m stages.clouds --shard ${item}
-      deps:
-        - ${paths.frames}
-        - ${masks.store}
-        - ${paths.disparity_dir}
-        - pipeline/__init__.py
-        - pipeline/clouds/__init__.py
-        - pipeline/clouds/build.py
-        - pipeline/clouds/kernels.py
-        - pipeline/clouds/metrics.py
-        - pipeline/detector/__init__.py
-        - pipeline/detector/config.py
-        - pipeline/eval/__init__.py
-        - pipeline/eval/kitti.py
-        - pipeline/eval/kitti_match.py
-        - pipeline/framewise.py
-        - pipeline/geometry/__init__.py
-        - pipeline/geometry/boxes.py
-        - pipeline/geometry/calibration.py
-        - pipeline/geometry/frames.py
-        - pipeline/geometry/iou.py
-        - pipeline/geometry/planes.py
-        - pipeline/jsonio.py
-        - pipeline/kitti/__init__.py
-        - pipeline/kitti/calib.py
-        - pipeline/kitti/errors.py
-        - pipeline/kitti/labels.py
-        - pipeline/kitti/layout.py
-        - pipeline/parallel.py
-        - pipeline/shards.py
-        - pipeline/store.py
-        - pipeline/synth/__init__.py
-        - pipeline/synth/config.py
-        - stages/__init__.py
-        - stages/clouds.py
-        - stages/config.py
-        - stages/fanout.py
+      deps: ["${paths.frames}", "${masks.store}", "${paths.disparity_dir}",
+        pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/shards.py,
+        pipeline/store.py,
+        pipeline/clouds/__init__.py, pipeline/clouds/build.py, pipeline/clouds/kernels.py, pipeline/clouds/metrics.py,
+        pipeline/detector/__init__.py, pipeline/detector/config.py,
+        pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py,
+        pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+        pipeline/geometry/frames.py, pipeline/geometry/iou.py, pipeline/geometry/planes.py,
+        pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
+        pipeline/kitti/layout.py,
+        pipeline/synth/__init__.py, pipeline/synth/config.py,
+        stages/__init__.py, stages/clouds.py, stages/config.py, stages/fanout.py]
       params:
         - seed
         - fanout
@@ -494,43 +287,18 @@ stages:
 
   clouds:
     cmd: python -m stages.clouds --merge
-    deps:
-      - ${paths.frames}
-      - ${masks.store}
-      - ${paths.disparity_dir}
-      - ${paths.clouds_dir}_shards
-      - pipeline/__init__.py
-      - pipeline/clouds/__init__.py
-      - pipeline/clouds/build.py
-      - pipeline/clouds/kernels.py
-      - pipeline/clouds/metrics.py
-      - pipeline/detector/__init__.py
-      - pipeline/detector/config.py
-      - pipeline/eval/__init__.py
-      - pipeline/eval/kitti.py
-      - pipeline/eval/kitti_match.py
-      - pipeline/framewise.py
-      - pipeline/geometry/__init__.py
-      - pipeline/geometry/boxes.py
-      - pipeline/geometry/calibration.py
-      - pipeline/geometry/frames.py
-      - pipeline/geometry/iou.py
-      - pipeline/geometry/planes.py
-      - pipeline/jsonio.py
-      - pipeline/kitti/__init__.py
-      - pipeline/kitti/calib.py
-      - pipeline/kitti/errors.py
-      - pipeline/kitti/labels.py
-      - pipeline/kitti/layout.py
-      - pipeline/parallel.py
-      - pipeline/shards.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - stages/__init__.py
-      - stages/clouds.py
-      - stages/config.py
-      - stages/fanout.py
+    deps: ["${paths.frames}", "${masks.store}", "${paths.disparity_dir}", "${paths.clouds_dir}_shards",
+      pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/shards.py,
+      pipeline/store.py,
+      pipeline/clouds/__init__.py, pipeline/clouds/build.py, pipeline/clouds/kernels.py, pipeline/clouds/metrics.py,
+      pipeline/detector/__init__.py, pipeline/detector/config.py,
+      pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py,
+      pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+      pipeline/geometry/frames.py, pipeline/geometry/iou.py, pipeline/geometry/planes.py,
+      pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
+      pipeline/kitti/layout.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      stages/__init__.py, stages/clouds.py, stages/config.py, stages/fanout.py]
     params:
       - fanout
       - clouds
@@ -546,27 +314,13 @@ stages:
 
   export_clouds:
     cmd: python -m stages.export_clouds
-    deps:
-      - ${paths.clouds_dir}
-      - ${paths.frames}
-      - ${data.root}
-      - pipeline/__init__.py
-      - pipeline/geometry/__init__.py
-      - pipeline/geometry/calibration.py
-      - pipeline/geometry/frames.py
-      - pipeline/kitti/__init__.py
-      - pipeline/kitti/calib.py
-      - pipeline/kitti/errors.py
-      - pipeline/kitti/export.py
-      - pipeline/kitti/layout.py
-      - pipeline/kitti/planes.py
-      - pipeline/kitti/velodyne.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/export_clouds.py
+    deps: ["${paths.clouds_dir}", "${paths.frames}", "${data.root}",
+      pipeline/__init__.py, pipeline/store.py,
+      pipeline/geometry/__init__.py, pipeline/geometry/calibration.py, pipeline/geometry/frames.py,
+      pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/export.py,
+      pipeline/kitti/layout.py, pipeline/kitti/planes.py, pipeline/kitti/velodyne.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      stages/__init__.py, stages/config.py, stages/export_clouds.py]
     params:
       - export_clouds
       - profile.stereo_groups
@@ -577,45 +331,20 @@ stages:
     foreach: ${profile.stereo_groups}
     do:
       cmd: python -m stages.train_detector --group ${item}
-      deps:
-        - ${paths.clouds_dir}/${item}.zarr
-        - ${paths.frames}
-        - pipeline/__init__.py
-        - pipeline/detector/__init__.py
-        - pipeline/detector/coder.py
-        - pipeline/detector/config.py
-        - pipeline/detector/data.py
-        - pipeline/detector/losses.py
-        - pipeline/detector/model.py
-        - pipeline/detector/network.py
-        - pipeline/detector/ops.py
-        - pipeline/detector/proposals.py
-        - pipeline/detector/roi.py
-        - pipeline/detector/schedule.py
-        - pipeline/detector/targets.py
-        - pipeline/geometry/__init__.py
-        - pipeline/geometry/boxes.py
-        - pipeline/geometry/calibration.py
-        - pipeline/geometry/frames.py
-        - pipeline/geometry/iou.py
-        - pipeline/kitti/__init__.py
-        - pipeline/kitti/errors.py
-        - pipeline/kitti/labels.py
-        - pipeline/store.py
-        - pipeline/synth/__init__.py
-        - pipeline/synth/config.py
-        - pipeline/train/__init__.py
-        - pipeline/train/checkpoint.py
-        - pipeline/train/data.py
-        - pipeline/train/distributed.py
-        - pipeline/train/errors.py
-        - pipeline/train/live.py
-        - pipeline/train/loop.py
-        - pipeline/train/seeding.py
-        - stages/__init__.py
-        - stages/config.py
-        - stages/detector_common.py
-        - stages/train_detector.py
+      deps: ["${paths.clouds_dir}/${item}.zarr", "${paths.frames}",
+        pipeline/__init__.py, pipeline/store.py,
+        pipeline/detector/__init__.py, pipeline/detector/coder.py, pipeline/detector/config.py,
+        pipeline/detector/data.py, pipeline/detector/losses.py, pipeline/detector/model.py,
+        pipeline/detector/network.py, pipeline/detector/ops.py, pipeline/detector/proposals.py,
+        pipeline/detector/roi.py, pipeline/detector/schedule.py, pipeline/detector/targets.py,
+        pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+        pipeline/geometry/frames.py, pipeline/geometry/iou.py,
+        pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
+        pipeline/synth/__init__.py, pipeline/synth/config.py,
+        pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
+        pipeline/train/distributed.py, pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py,
+        pipeline/train/seeding.py,
+        stages/__init__.py, stages/config.py, stages/detector_common.py, stages/train_detector.py]
       params:
         - seed
         - detector
@@ -639,49 +368,19 @@ stages:
       group: ${profile.stereo_groups}
       shard: ${fanout.shards}
     cmd: python -m stages.detect --group ${item.group} --shard ${item.shard}
-    deps:
-      - ${paths.clouds_dir}/${item.group}.zarr
-      - ${paths.frames}
-      - ${paths.detector_models}/${item.group}.pt
-      - pipeline/__init__.py
-      - pipeline/detector/__init__.py
-      - pipeline/detector/coder.py
-      - pipeline/detector/config.py
-      - pipeline/detector/data.py
-      - pipeline/detector/diagnostics.py
-      - pipeline/detector/losses.py
-      - pipeline/detector/model.py
-      - pipeline/detector/network.py
-      - pipeline/detector/ops.py
-      - pipeline/detector/proposals.py
-      - pipeline/detector/roi.py
-      - pipeline/detector/targets.py
-      - pipeline/geometry/__init__.py
-      - pipeline/geometry/boxes.py
-      - pipeline/geometry/calibration.py
-      - pipeline/geometry/frames.py
-      - pipeline/geometry/iou.py
-      - pipeline/jsonio.py
-      - pipeline/kitti/__init__.py
-      - pipeline/kitti/errors.py
-      - pipeline/kitti/labels.py
-      - pipeline/shards.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - pipeline/train/__init__.py
-      - pipeline/train/checkpoint.py
-      - pipeline/train/data.py
-      - pipeline/train/distributed.py
-      - pipeline/train/errors.py
-      - pipeline/train/live.py
-      - pipeline/train/loop.py
-      - pipeline/train/seeding.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/detect.py
-      - stages/detector_common.py
-      - stages/fanout.py
+    deps: ["${paths.clouds_dir}/${item.group}.zarr", "${paths.frames}", "${paths.detector_models}/${item.group}.pt",
+      pipeline/__init__.py, pipeline/jsonio.py, pipeline/shards.py, pipeline/store.py,
+      pipeline/detector/__init__.py, pipeline/detector/coder.py, pipeline/detector/config.py,
+      pipeline/detector/data.py, pipeline/detector/diagnostics.py, pipeline/detector/losses.py,
+      pipeline/detector/model.py, pipeline/detector/network.py, pipeline/detector/ops.py,
+      pipeline/detector/proposals.py, pipeline/detector/roi.py, pipeline/detector/targets.py,
+      pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+      pipeline/geometry/frames.py, pipeline/geometry/iou.py,
+      pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py, pipeline/train/distributed.py,
+      pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py, pipeline/train/seeding.py,
+      stages/__init__.py, stages/config.py, stages/detect.py, stages/detector_common.py, stages/fanout.py]
     params:
       - seed
       - fanout
@@ -698,48 +397,20 @@ stages:
     foreach: ${profile.stereo_groups}
     do:
       cmd: python -m stages.detect --group ${item} --merge
-      deps:
-        - ${paths.clouds_dir}/${item}.zarr
-        - ${paths.detections_dir}_shards/${item}
-        - pipeline/__init__.py
-        - pipeline/detector/__init__.py
-        - pipeline/detector/coder.py
-        - pipeline/detector/config.py
-        - pipeline/detector/data.py
-        - pipeline/detector/diagnostics.py
-        - pipeline/detector/losses.py
-        - pipeline/detector/model.py
-        - pipeline/detector/network.py
-        - pipeline/detector/ops.py
-        - pipeline/detector/proposals.py
-        - pipeline/detector/roi.py
-        - pipeline/detector/targets.py
-        - pipeline/geometry/__init__.py
-        - pipeline/geometry/boxes.py
-        - pipeline/geometry/calibration.py
-        - pipeline/geometry/frames.py
-        - pipeline/geometry/iou.py
-        - pipeline/jsonio.py
-        - pipeline/kitti/__init__.py
-        - pipeline/kitti/errors.py
-        - pipeline/kitti/labels.py
-        - pipeline/shards.py
-        - pipeline/store.py
-        - pipeline/synth/__init__.py
-        - pipeline/synth/config.py
-        - pipeline/train/__init__.py
-        - pipeline/train/checkpoint.py
-        - pipeline/train/data.py
-        - pipeline/train/distributed.py
-        - pipeline/train/errors.py
-        - pipeline/train/live.py
-        - pipeline/train/loop.py
-        - pipeline/train/seeding.py
-        - stages/__init__.py
-        - stages/config.py
-        - stages/detect.py
-        - stages/detector_common.py
-        - stages/fanout.py
+      deps: ["${paths.clouds_dir}/${item}.zarr", "${paths.detections_dir}_shards/${item}",
+        pipeline/__init__.py, pipeline/jsonio.py, pipeline/shards.py, pipeline/store.py,
+        pipeline/detector/__init__.py, pipeline/detector/coder.py, pipeline/detector/config.py,
+        pipeline/detector/data.py, pipeline/detector/diagnostics.py, pipeline/detector/losses.py,
+        pipeline/detector/model.py, pipeline/detector/network.py, pipeline/detector/ops.py,
+        pipeline/detector/proposals.py, pipeline/detector/roi.py, pipeline/detector/targets.py,
+        pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+        pipeline/geometry/frames.py, pipeline/geometry/iou.py,
+        pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
+        pipeline/synth/__init__.py, pipeline/synth/config.py,
+        pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
+        pipeline/train/distributed.py, pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py,
+        pipeline/train/seeding.py,
+        stages/__init__.py, stages/config.py, stages/detect.py, stages/detector_common.py, stages/fanout.py]
       params:
         - fanout
         - detector.test_proposals
@@ -749,29 +420,14 @@ stages:
 
   evaluate:
     cmd: python -m stages.evaluate
-    deps:
-      - ${paths.frames}
-      - ${paths.detections_dir}
-      - pipeline/__init__.py
-      - pipeline/eval/__init__.py
-      - pipeline/eval/kitti.py
-      - pipeline/eval/kitti_match.py
-      - pipeline/geometry/__init__.py
-      - pipeline/geometry/boxes.py
-      - pipeline/geometry/calibration.py
-      - pipeline/geometry/frames.py
-      - pipeline/geometry/iou.py
-      - pipeline/jsonio.py
-      - pipeline/kitti/__init__.py
-      - pipeline/kitti/errors.py
-      - pipeline/kitti/labels.py
-      - pipeline/kitti/layout.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/evaluate.py
+    deps: ["${paths.frames}", "${paths.detections_dir}",
+      pipeline/__init__.py, pipeline/jsonio.py, pipeline/store.py,
+      pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py,
+      pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+      pipeline/geometry/frames.py, pipeline/geometry/iou.py,
+      pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py, pipeline/kitti/layout.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      stages/__init__.py, stages/config.py, stages/evaluate.py]
     params:
       - data.name
       - data.synth.scale
@@ -790,20 +446,11 @@ stages:
 
   submission:
     cmd: python -m stages.submission
-    deps:
-      - ${paths.frames}
-      - ${paths.detection_results}
-      - pipeline/__init__.py
-      - pipeline/kitti/__init__.py
-      - pipeline/kitti/errors.py
-      - pipeline/kitti/labels.py
-      - pipeline/kitti/submission.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/submission.py
+    deps: ["${paths.frames}", "${paths.detection_results}",
+      pipeline/__init__.py, pipeline/store.py,
+      pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py, pipeline/kitti/submission.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      stages/__init__.py, stages/config.py, stages/submission.py]
     params:
       - data.name
       - submission
@@ -812,33 +459,14 @@ stages:
 
   report:
     cmd: python -m stages.report
-    deps:
-      - ${paths.metrics_dir}/stereo.json
-      - ${paths.metrics_dir}/detection.json
-      - ${paths.plots_dir}/stereo
-      - ${paths.plots_dir}/detection
-      - ${paths.frames}
-      - ${paths.clouds_dir}
-      - ${paths.detections_dir}
-      - pipeline/__init__.py
-      - pipeline/geometry/__init__.py
-      - pipeline/geometry/boxes.py
-      - pipeline/geometry/calibration.py
-      - pipeline/geometry/frames.py
-      - pipeline/geometry/points.py
-      - pipeline/report/__init__.py
-      - pipeline/report/experiments.py
-      - pipeline/report/figures.py
-      - pipeline/report/paper.py
-      - pipeline/report/scenes.py
-      - pipeline/report/tables.py
-      - pipeline/report/write.py
-      - pipeline/store.py
-      - pipeline/synth/__init__.py
-      - pipeline/synth/config.py
-      - stages/__init__.py
-      - stages/config.py
-      - stages/report.py
+    deps: ["${paths.metrics_dir}/stereo.json", "${paths.metrics_dir}/detection.json", "${paths.plots_dir}/stereo", "${paths.plots_dir}/detection", "${paths.frames}", "${paths.clouds_dir}", "${paths.detections_dir}",
+      pipeline/__init__.py, pipeline/store.py,
+      pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
+      pipeline/geometry/frames.py, pipeline/geometry/points.py,
+      pipeline/report/__init__.py, pipeline/report/experiments.py, pipeline/report/figures.py,
+      pipeline/report/paper.py, pipeline/report/scenes.py, pipeline/report/tables.py, pipeline/report/write.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      stages/__init__.py, stages/config.py, stages/report.py]
     params:
       - seed
       - data.name

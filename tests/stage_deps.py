@@ -3,11 +3,22 @@
 ``python tests/stage_deps.py`` prints, for every stage of ``dvc.yaml``, the project files its code
 imports (transitively, including package ``__init__`` files and imports inside functions), which is
 what its ``deps:`` must cover. ``tests/test_stage_deps.py`` checks ``dvc.yaml`` against it.
+
+After a change to what a stage imports, bring every stage's code deps in ``dvc.yaml`` up to date with
+
+    python -m tests.stage_deps --write
+
+It rewrites only the ``deps:`` entries inside ``pipeline/`` and ``stages/`` (the data deps, written by
+hand, stay first and as they are; a folder dep stays a folder while the stage imports every module in
+it) and lays the list out one package per line. ``--check`` exits non-zero when ``dvc.yaml`` is not
+what ``--write`` would make of it (the test does the same).
 """
 
 from __future__ import annotations
 
+import argparse
 import ast
+import json
 import re
 import sys
 from pathlib import Path
@@ -94,11 +105,98 @@ def covered(path: str, deps: list[str]) -> bool:
     return any(path == d or path.startswith(d + "/") for d in deps)
 
 
-def main() -> None:
+def is_code(dep: str) -> bool:
+    """Whether a ``deps:`` entry is a project module or package (not data, not templated)."""
+    return dep.split("/")[0] in PACKAGES
+
+
+def package_files(folder: str, root: Path = ROOT) -> list[str]:
+    """Repository-relative paths of the modules under ``folder`` (what a folder dep of it covers)."""
+    return sorted(f.relative_to(root).as_posix() for f in (root / folder).rglob("*.py"))
+
+
+def code_entries(closure: set[str], declared: list[str], root: Path = ROOT) -> list[str]:
+    """The code deps of a stage whose modules are ``closure``: its files, except that a folder it already
+    declares stays one while the stage imports every module in it. Ordered by folder, then name."""
+    folders = [d for d in declared if (root / d).is_dir() and set(package_files(d, root)) <= closure]
+    files = [f for f in closure if not covered(f, folders)]
+    return sorted(folders + files, key=lambda d: (d if d in folders else d.rpartition("/")[0], d))
+
+
+WIDTH = 120
+
+
+def _flow(data: list[str], code: list[str], indent: int) -> str:
+    """``deps: [...]``: the data deps quoted on the key's line, then one line per code folder (wrapped)."""
+    pad = " " * (indent + 2)
+    lines = [f"{' ' * indent}deps: [" + ", ".join(json.dumps(d) for d in data) + ("," if data and code else "")]
+    groups: dict[str, list[str]] = {}
+    for dep in code:
+        groups.setdefault(dep if (ROOT / dep).is_dir() else dep.rpartition("/")[0], []).append(dep)
+    for group in groups.values():
+        line = pad
+        for dep in group:
+            if line.strip() and len(line) + len(dep) + 2 > WIDTH:
+                lines.append(line.rstrip())
+                line = pad
+            line += dep + ", "
+        lines.append(line.rstrip())
+    lines[-1] = lines[-1].rstrip(",") + "]"
+    if not data and len(lines) == 1:
+        lines[-1] = f"{' ' * indent}deps: []"
+    return "\n".join(lines)[indent:]
+
+
+def render(text: str, root: Path = ROOT) -> str:
+    """``dvc.yaml`` text with each stage's code deps set to its import closure (see the module docstring)."""
+    doc = yaml.compose(text)
+    stages = next(v for k, v in doc.value if k.value == "stages")
+    edits: list[tuple[int, int, str]] = []
+    for key, node in stages.value:
+        body = next((v for k, v in node.value if k.value == "do"), node)
+        fields = {k.value: (k, v) for k, v in body.value}
+        cmd = yaml.safe_load(yaml.serialize(fields["cmd"][1]))
+        match = _MODULE_CMD.search(cmd if isinstance(cmd, str) else " ".join(cmd))
+        if not match:
+            continue
+        declared = yaml.safe_load(yaml.serialize(fields["deps"][1])) or [] if "deps" in fields else []
+        data = [d for d in declared if not is_code(d)]
+        code = code_entries(import_closure(match.group(1), root), [d.rstrip("/") for d in declared if is_code(d)], root)
+        if "deps" in fields:
+            k, v = fields["deps"]
+            end = v.end_mark.index if v.flow_style or not v.value else v.value[-1].end_mark.index
+            edits.append((k.start_mark.index, end, _flow(data, code, k.start_mark.column)))
+        else:
+            k, v = fields["cmd"]
+            pad = " " * k.start_mark.column
+            edits.append((v.end_mark.index, v.end_mark.index, "\n" + pad + _flow(data, code, len(pad))))
+    for start, end, new in sorted(edits, reverse=True):
+        text = text[:start] + new + text[end:]
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--write", action="store_true", help="rewrite the code deps of dvc.yaml")
+    mode.add_argument("--check", action="store_true", help="exit 1 when dvc.yaml's code deps are not current")
+    args = parser.parse_args(argv)
+    path = ROOT / "dvc.yaml"
+    if args.write or args.check:
+        text = path.read_text()
+        new = render(text)
+        if args.check:
+            print("dvc.yaml deps are current" if new == text else "dvc.yaml deps are stale: python -m tests.stage_deps --write")
+            return int(new != text)
+        if new != text:
+            path.write_text(new)
+        print(f"{'rewrote' if new != text else 'unchanged'}: {path.relative_to(ROOT)}")
+        return 0
     for stage, module in stage_modules().items():
         print(f"{stage}:")
         for path in sorted(import_closure(module)):
             print(f"  - {path}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tests.stage_deps import ROOT, code_deps, covered, import_closure, stage_modules
+import yaml
+
+from tests.stage_deps import ROOT, code_deps, covered, import_closure, package_files, render, stage_modules
 
 
 def test_every_stage_runs_a_project_module() -> None:
@@ -67,3 +69,69 @@ def test_geometry_imports_no_file_format() -> None:
         module = "pipeline.geometry." + path.stem
         bad = sorted(n for n in _imported_names(path, module) if n.startswith("pipeline.kitti"))
         assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+
+
+def test_dvc_yaml_code_deps_are_current() -> None:
+    """``dvc.yaml`` is exactly what ``python -m tests.stage_deps --write`` makes of it."""
+    text = (ROOT / "dvc.yaml").read_text()
+    assert render(text) == text, "dvc.yaml's code deps are stale or hand-formatted: run `python -m tests.stage_deps --write`"
+
+
+def test_no_dep_is_an_empty_file() -> None:
+    """DVC warns "'<dep>' is empty" on every run for an empty dep file (or a folder without files)."""
+    empty = []
+    for stage, deps in code_deps().items():
+        for dep in deps:
+            path = ROOT / dep
+            files = [ROOT / f for f in package_files(dep)] if path.is_dir() else [path]
+            if not files or any(f.stat().st_size == 0 for f in files):
+                empty.append(f"{stage}: {dep}")
+    assert not empty, f"empty deps (give an empty __init__.py a module docstring): {empty}"
+
+
+def test_write_brings_stale_deps_to_the_import_closure(tmp_path: Path) -> None:
+    (tmp_path / "stages").mkdir()
+    (tmp_path / "pipeline" / "geo").mkdir(parents=True)
+    for path, text in {
+        "stages/__init__.py": '"""s"""\n',
+        "stages/run.py": "from pipeline.geo import boxes\nfrom pipeline import io\n",
+        "stages/other.py": "import pipeline.io\n",
+        "pipeline/__init__.py": '"""p"""\n',
+        "pipeline/io.py": "x = 1\n",
+        "pipeline/unused.py": "x = 1\n",
+        "pipeline/geo/__init__.py": '"""g"""\n',
+        "pipeline/geo/boxes.py": "from . import frames\n",
+        "pipeline/geo/frames.py": "x = 1\n",
+    }.items():
+        (tmp_path / path).write_text(text)
+    text = """# comment
+stages:
+  run:
+    cmd: python -m stages.run --shard ${item}  # kept
+    deps:
+      - ${paths.frames}
+      - pipeline/geo
+      - pipeline/unused.py
+    outs:
+      - out
+  other:
+    foreach: [a, b]
+    do:
+      cmd: python -m stages.other
+      outs:
+        - ${item}
+"""
+    new = render(text, tmp_path)
+    stages = yaml.safe_load(new)["stages"]
+    assert stages["run"]["deps"] == [
+        "${paths.frames}", "pipeline/__init__.py", "pipeline/io.py", "pipeline/geo",
+        "stages/__init__.py", "stages/run.py",
+    ]  # fmt: skip
+    assert stages["other"]["do"]["deps"] == ["pipeline/__init__.py", "pipeline/io.py", "stages/__init__.py", "stages/other.py"]
+    assert stages["run"]["outs"] == ["out"] and stages["other"]["do"]["outs"] == ["${item}"]
+    assert new.startswith("# comment\n") and "# kept" in new
+    assert render(new, tmp_path) == new  # written once, current after
+    (tmp_path / "pipeline" / "geo" / "extra.py").write_text("x = 1\n")  # the folder is no longer imported whole
+    assert yaml.safe_load(render(new, tmp_path))["stages"]["run"]["deps"][3:5] == [
+        "pipeline/geo/__init__.py", "pipeline/geo/boxes.py",
+    ]  # fmt: skip
