@@ -155,7 +155,8 @@ stages:
 
   infer_stereo:
     cmd: python -m stages.infer_stereo --merge
-    deps: ["${paths.frames}", "${paths.depth_gt}", "${paths.masks_gt}", "${masks.store}", "${paths.disparity_dir}_shards",
+    deps: ["${paths.frames}", "${paths.depth_gt}", "${paths.masks_gt}", "${masks.store}",
+      "${paths.disparity_dir}_shards",
       pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/shards.py,
       pipeline/store.py,
       pipeline/eval/__init__.py, pipeline/eval/depth.py, pipeline/eval/stereo.py, pipeline/eval/stereo_baselines.py,
@@ -459,7 +460,8 @@ stages:
 
   report:
     cmd: python -m stages.report
-    deps: ["${paths.metrics_dir}/stereo.json", "${paths.metrics_dir}/detection.json", "${paths.plots_dir}/stereo", "${paths.plots_dir}/detection", "${paths.frames}", "${paths.clouds_dir}", "${paths.detections_dir}",
+    deps: ["${paths.metrics_dir}/stereo.json", "${paths.metrics_dir}/detection.json", "${paths.plots_dir}/stereo",
+      "${paths.plots_dir}/detection", "${paths.frames}", "${paths.clouds_dir}", "${paths.detections_dir}",
       pipeline/__init__.py, pipeline/store.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py, pipeline/geometry/points.py,

@@ -127,23 +127,29 @@ WIDTH = 120
 
 
 def _flow(data: list[str], code: list[str], indent: int) -> str:
-    """``deps: [...]``: the data deps quoted on the key's line, then one line per code folder (wrapped)."""
+    """``deps: [...]``: the data deps quoted from the key's line on, then one line per code folder, each
+    wrapped at ``WIDTH`` (the text starts at the key: the caller's line already holds the indentation)."""
     pad = " " * (indent + 2)
-    lines = [f"{' ' * indent}deps: [" + ", ".join(json.dumps(d) for d in data) + ("," if data and code else "")]
-    groups: dict[str, list[str]] = {}
+    groups: list[list[str]] = [[json.dumps(d) for d in data]] if data else []
+    by_folder: dict[str, list[str]] = {}
     for dep in code:
-        groups.setdefault(dep if (ROOT / dep).is_dir() else dep.rpartition("/")[0], []).append(dep)
-    for group in groups.values():
-        line = pad
-        for dep in group:
-            if line.strip() and len(line) + len(dep) + 2 > WIDTH:
-                lines.append(line.rstrip())
-                line = pad
-            line += dep + ", "
-        lines.append(line.rstrip())
+        by_folder.setdefault(dep if (ROOT / dep).is_dir() else dep.rpartition("/")[0], []).append(dep)
+    groups += by_folder.values()
+    lines = [" " * indent + "deps: ["]
+    for n, group in enumerate(groups):
+        if n or not data:
+            lines.append(pad)
+        for item in group:
+            if lines[-1].strip() not in ("", "deps: [") and len(lines[-1]) + len(item) + 2 > WIDTH:
+                lines[-1] = lines[-1].rstrip()
+                lines.append(pad)
+            lines[-1] += item + ", "
+        lines[-1] = lines[-1].rstrip()
+    if len(lines) == 1:
+        return "deps: []"
     lines[-1] = lines[-1].rstrip(",") + "]"
-    if not data and len(lines) == 1:
-        lines[-1] = f"{' ' * indent}deps: []"
+    if not data:
+        lines[:2] = [lines[0] + "\n" + lines[1]]
     return "\n".join(lines)[indent:]
 
 
