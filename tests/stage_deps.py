@@ -126,14 +126,14 @@ def code_entries(closure: set[str], declared: list[str], root: Path = ROOT) -> l
 WIDTH = 120
 
 
-def _flow(data: list[str], code: list[str], indent: int) -> str:
+def _flow(data: list[str], code: list[str], indent: int, root: Path = ROOT) -> str:
     """``deps: [...]``: the data deps quoted from the key's line on, then one line per code folder, each
     wrapped at ``WIDTH`` (the text starts at the key: the caller's line already holds the indentation)."""
     pad = " " * (indent + 2)
     groups: list[list[str]] = [[json.dumps(d) for d in data]] if data else []
     by_folder: dict[str, list[str]] = {}
     for dep in code:
-        by_folder.setdefault(dep if (ROOT / dep).is_dir() else dep.rpartition("/")[0], []).append(dep)
+        by_folder.setdefault(dep if (root / dep).is_dir() else dep.rpartition("/")[0], []).append(dep)
     groups += by_folder.values()
     lines = [" " * indent + "deps: ["]
     for n, group in enumerate(groups):
@@ -170,12 +170,14 @@ def render(text: str, root: Path = ROOT) -> str:
         code = code_entries(import_closure(match.group(1), root), [d.rstrip("/") for d in declared if is_code(d)], root)
         if "deps" in fields:
             k, v = fields["deps"]
+            if v.start_mark.index < k.end_mark.index:
+                raise ValueError(f"dvc.yaml: the deps of stage {key.value!r} are a YAML alias: write them out")
             end = v.end_mark.index if v.flow_style or not v.value else v.value[-1].end_mark.index
-            edits.append((k.start_mark.index, end, _flow(data, code, k.start_mark.column)))
+            edits.append((k.start_mark.index, end, _flow(data, code, k.start_mark.column, root)))
         else:
             k, v = fields["cmd"]
             pad = " " * k.start_mark.column
-            edits.append((v.end_mark.index, v.end_mark.index, "\n" + pad + _flow(data, code, len(pad))))
+            edits.append((v.end_mark.index, v.end_mark.index, "\n" + pad + _flow(data, code, len(pad), root)))
     for start, end, new in sorted(edits, reverse=True):
         text = text[:start] + new + text[end:]
     return text
