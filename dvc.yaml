@@ -11,6 +11,7 @@ stages:
     deps:
       - pipeline/synth
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/geometry/__init__.py
       - pipeline/geometry/boxes.py
       - pipeline/geometry/calibration.py
@@ -37,6 +38,7 @@ stages:
     deps:
       - ${data.root}
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/geometry/__init__.py
       - pipeline/geometry/calibration.py
       - pipeline/geometry/frames.py
@@ -68,6 +70,7 @@ stages:
     deps:
       - ${paths.frames}
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/depth/__init__.py
       - pipeline/depth/completion.py
       - pipeline/depth/disparity.py
@@ -102,6 +105,7 @@ stages:
       - ${paths.frames}
       - ${paths.depth_gt}
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/framewise.py
       - pipeline/geometry/__init__.py
       - pipeline/geometry/boxes.py
@@ -138,6 +142,7 @@ stages:
         - ${paths.depth_gt}
         - ${paths.masks_gt}
         - pipeline/__init__.py
+        - pipeline/classes.py
         - pipeline/eval/__init__.py
         - pipeline/eval/depth.py
         - pipeline/eval/stereo.py
@@ -205,6 +210,7 @@ stages:
         - ${masks.store}
         - ${paths.stereo_models}
         - pipeline/__init__.py
+        - pipeline/classes.py
         - pipeline/eval/__init__.py
         - pipeline/eval/depth.py
         - pipeline/eval/stereo.py
@@ -268,6 +274,7 @@ stages:
       - ${masks.store}
       - ${paths.disparity_dir}_shards
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/eval/__init__.py
       - pipeline/eval/depth.py
       - pipeline/eval/stereo.py
@@ -337,6 +344,7 @@ stages:
       - ${paths.frames}
       - ${paths.masks_gt}
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/masks/__init__.py
       - pipeline/masks/segment.py
       - pipeline/masks/segnet.py
@@ -376,6 +384,7 @@ stages:
         - ${paths.masks_gt}
         - ${paths.seg_model}
         - pipeline/__init__.py
+        - pipeline/classes.py
         - pipeline/jsonio.py
         - pipeline/masks/__init__.py
         - pipeline/masks/segment.py
@@ -414,6 +423,7 @@ stages:
         - ${masks.external_dir}
         - ${paths.frames}
         - pipeline/__init__.py
+        - pipeline/classes.py
         - pipeline/framewise.py
         - pipeline/jsonio.py
         - pipeline/kitti/__init__.py
@@ -449,12 +459,11 @@ stages:
         - ${masks.store}
         - ${paths.disparity_dir}
         - pipeline/__init__.py
+        - pipeline/classes.py
         - pipeline/clouds/__init__.py
         - pipeline/clouds/build.py
         - pipeline/clouds/kernels.py
         - pipeline/clouds/metrics.py
-        - pipeline/detector/__init__.py
-        - pipeline/detector/config.py
         - pipeline/eval/__init__.py
         - pipeline/eval/kitti.py
         - pipeline/eval/kitti_match.py
@@ -500,12 +509,11 @@ stages:
       - ${paths.disparity_dir}
       - ${paths.clouds_dir}_shards
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/clouds/__init__.py
       - pipeline/clouds/build.py
       - pipeline/clouds/kernels.py
       - pipeline/clouds/metrics.py
-      - pipeline/detector/__init__.py
-      - pipeline/detector/config.py
       - pipeline/eval/__init__.py
       - pipeline/eval/kitti.py
       - pipeline/eval/kitti_match.py
@@ -551,6 +559,7 @@ stages:
       - ${paths.frames}
       - ${data.root}
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/geometry/__init__.py
       - pipeline/geometry/calibration.py
       - pipeline/geometry/frames.py
@@ -581,6 +590,7 @@ stages:
         - ${paths.clouds_dir}/${item}.zarr
         - ${paths.frames}
         - pipeline/__init__.py
+        - pipeline/classes.py
         - pipeline/detector/__init__.py
         - pipeline/detector/coder.py
         - pipeline/detector/config.py
@@ -644,6 +654,7 @@ stages:
       - ${paths.frames}
       - ${paths.detector_models}/${item.group}.pt
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/detector/__init__.py
       - pipeline/detector/coder.py
       - pipeline/detector/config.py
@@ -702,6 +713,7 @@ stages:
         - ${paths.clouds_dir}/${item}.zarr
         - ${paths.detections_dir}_shards/${item}
         - pipeline/__init__.py
+        - pipeline/classes.py
         - pipeline/detector/__init__.py
         - pipeline/detector/coder.py
         - pipeline/detector/config.py
@@ -753,6 +765,7 @@ stages:
       - ${paths.frames}
       - ${paths.detections_dir}
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/eval/__init__.py
       - pipeline/eval/kitti.py
       - pipeline/eval/kitti_match.py
@@ -794,6 +807,7 @@ stages:
       - ${paths.frames}
       - ${paths.detection_results}
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/kitti/__init__.py
       - pipeline/kitti/errors.py
       - pipeline/kitti/labels.py
@@ -821,6 +835,7 @@ stages:
       - ${paths.clouds_dir}
       - ${paths.detections_dir}
       - pipeline/__init__.py
+      - pipeline/classes.py
       - pipeline/geometry/__init__.py
       - pipeline/geometry/boxes.py
       - pipeline/geometry/calibration.py

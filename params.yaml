@@ -277,7 +277,6 @@ paths:
   depth_gt: data/derived/depth_gt.zarr
   masks_gt: data/derived/masks_gt.zarr
   disparity_dir: data/derived/disparity
-  models_dir: data/models
   logs_dir: data/logs
   metrics_dir: data/metrics
   plots_dir: data/plots

@@ -21,10 +21,12 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 import argparse
 import platform
 import time
+from pathlib import Path
 
 import numpy as np
+import yaml
 
-from pipeline.clouds.build import CloudParams, instance_lookup, stereo_cloud
+from pipeline.clouds.build import CloudsConfig, instance_lookup, stereo_cloud
 from pipeline.geometry.frames import image_to_rect, stereo_baseline
 from pipeline.geometry.planes import normalize_plane, plane_angle_deg
 from pipeline.kitti.calib import parse_calib
@@ -70,7 +72,8 @@ def main() -> None:
     args = parser.parse_args()
     f = frame()
     calib = f["calib"]
-    params = CloudParams()
+    conf = Path(__file__).resolve().parents[1] / "conf" / "clouds" / "stereo.yaml"
+    params = CloudsConfig(**yaml.safe_load(conf.read_text()))  # the default clouds section
     base = stereo_baseline(calib)  # type: ignore[arg-type]
 
     def run() -> object:

@@ -25,14 +25,14 @@ import numpy as np
 import torch
 
 from pipeline.detector.coder import decode, encode
+from pipeline.detector.config import DetectorConfig, DetectorNetConfig, DetectorTrainConfig, TargetConfig
 from pipeline.detector.data import CloudSet, prepare_input
 from pipeline.detector.diagnostics import RecallCounter
 from pipeline.detector.lidar_clouds import write_lidar_clouds
 from pipeline.detector.model import PointRCNN, collate, rpn_layout, rpn_loss, rpn_proposals
 from pipeline.detector.targets import rpn_point_labels
 from pipeline.geometry.iou import box3d_overlap_pairs
-from stages.config import DetectorConfig, PathsConfig, ProfileConfig, load_section, read_params
-from stages.detector_common import net_config, proposal_config, target_config
+from stages.config import PathsConfig, load_section, read_params
 
 
 def report(rpn: Any, ds: CloudSet, ids: list[int], cfg: Any, det: DetectorConfig, rng: np.random.Generator) -> str:
@@ -47,7 +47,7 @@ def report(rpn: Any, ds: CloudSet, ids: list[int], cfg: Any, det: DetectorConfig
         s = ds[i]
         raw, inp = prepare_input(s["points"], cfg.num_points, cfg.use_confidence, rng, det.far_depth)
         batch = collate([{"input": inp, "raw": raw, "boxes": s["boxes"], "box_class": s["box_class"]}])
-        out, props = rpn_proposals(rpn, batch["points"], proposal_config(det.test_proposals))
+        out, props = rpn_proposals(rpn, batch["points"], det.test_proposals)
         recall.add(s["boxes"], props[0]["boxes"].numpy())
         _, weight, index = rpn_point_labels(inp[:, :3], s["boxes"], s["box_class"], len(cfg.classes))
         pos = torch.sigmoid(out["cls"][0]).max(dim=1).values.numpy() > cfg.seg_threshold
@@ -89,13 +89,12 @@ def main() -> None:
     params = read_params(args.params)
     paths = load_section(params, "paths", PathsConfig)
     det = load_section(params, "detector", DetectorConfig)
-    prof = load_section(params, "profile", ProfileConfig).detector
-    assert prof is not None, "params has no profile.detector"
+    prof = load_section(params, "profile.detector", DetectorTrainConfig)
     classes = ("Car",)
-    cfg = net_config(det, prof, classes)
+    cfg = DetectorNetConfig.build(classes, det, prof)
     if args.num_points:
         cfg = dataclasses.replace(cfg, num_points=args.num_points)
-    targets = target_config(det, prof)
+    targets = TargetConfig.build(det, prof)
     rng = np.random.default_rng(0)
     torch.manual_seed(0)
     with tempfile.TemporaryDirectory() as tmp:

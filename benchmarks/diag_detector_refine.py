@@ -33,15 +33,16 @@ import torch
 from scipy.stats import spearmanr
 
 from pipeline.detector.coder import decode
-from pipeline.detector.data import CloudSet, prepare_input
+from pipeline.detector.config import DetectorConfig
+from pipeline.detector.data import CloudSet, EmptyScopeError, prepare_input
 from pipeline.detector.model import load_detector, point_extras, pool_rois, rpn_proposals
 from pipeline.detector.roi import from_canonical_boxes
 from pipeline.geometry.boxes import wrap_angle
 from pipeline.geometry.iou import box3d_overlap
 from pipeline.train.seeding import derive_seed
-from stages.config import DetectorConfig, PathsConfig, load_section, read_params
+from stages.config import PathsConfig, load_section, read_class_group, read_params, read_seed
 from stages.detect import STREAM_DETECT
-from stages.detector_common import clouds_path, detect_config, group_classes
+from stages.detector_common import clouds_path
 
 BOX_FIELDS = ("h", "w", "l", "x", "y", "z", "ry")
 
@@ -49,7 +50,7 @@ BOX_FIELDS = ("h", "w", "l", "x", "y", "z", "ry")
 def roi_rows(model: torch.nn.Module, data: CloudSet, frames: list[int], det: DetectorConfig, seed: int) -> np.ndarray:
     """One row per RoI: [proposal IoU, refined IoU, RPN score, RCNN score, matched (0/1), refined - GT (7)]."""
     cfg = model.cfg
-    props_cfg = detect_config(det).proposals
+    props_cfg = det.test_proposals
     means = torch.tensor(cfg.mean_sizes, dtype=torch.float32)
     rows = []
     for i in frames:
@@ -57,7 +58,7 @@ def roi_rows(model: torch.nn.Module, data: CloudSet, frames: list[int], det: Det
         rng = np.random.default_rng(derive_seed(seed, STREAM_DETECT, i))
         try:
             raw, inp = prepare_input(s["points"], cfg.num_points, cfg.use_confidence, rng, det.far_depth)
-        except ValueError:  # no point in the area scope
+        except EmptyScopeError:  # no point in the area scope
             continue
         points, raw_t = torch.from_numpy(inp[None]), torch.from_numpy(raw[None])
         with torch.no_grad():
@@ -126,11 +127,11 @@ def main() -> None:
     params = read_params(args.params)
     paths = load_section(params, "paths", PathsConfig)
     det = load_section(params, "detector", DetectorConfig)
-    classes = group_classes(params, args.group)
+    classes = tuple(read_class_group(params, args.group))
     model, _ = load_detector(Path(paths.detector_models) / f"{args.group}.pt")
     data = CloudSet(clouds_path(paths.clouds_dir, args.group), paths.frames, args.split, classes, train=False)
     t0 = time.perf_counter()
-    rows = roi_rows(model, data, list(range(min(args.frames, len(data)))), det, int(params["seed"]))
+    rows = roi_rows(model, data, list(range(min(args.frames, len(data)))), det, read_seed(params))
     print(f"{args.group} / {args.split}, {min(args.frames, len(data))} frames ({time.perf_counter() - t0:.0f} s):")
     print(report(rows))
 

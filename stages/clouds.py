@@ -23,34 +23,23 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from pipeline.clouds.build import CloudParams, build_cloud_records, merge_records, summarize_records
+from pipeline.clouds.build import CloudsConfig, build_cloud_records, merge_records, summarize_records
 from pipeline.jsonio import to_jsonable, write_json
 from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames
 from pipeline.store import CLOUDS, DISPARITY, FRAMES, MASKS, StoreReader, replace_dir
 from stages.config import (
-    CloudsConfig,
     MasksConfig,
-    ParamsError,
     PathsConfig,
     ProfileConfig,
     load_section,
+    read_class_group,
     read_params,
+    read_seed,
     stage_parser,
 )
 from stages.fanout import add_fanout_arguments, run_fanout
 
 KITTI_IMAGE_WIDTH = 1242  # px; the moderate-box height rule scales with the image width (0.5 synthetic)
-
-
-def cloud_params(cfg: CloudsConfig) -> CloudParams:
-    return CloudParams(
-        min_disparity=cfg.min_disparity, max_depth=cfg.max_depth, x_range=(cfg.x_range[0], cfg.x_range[1]),
-        y_range=(cfg.y_range[0], cfg.y_range[1]), z_range=(cfg.z_range[0], cfg.z_range[1]),
-        ground_tau=cfg.ground_tau, camera_height=cfg.camera_height, region=cfg.region,
-        horizon_margin_px=cfg.horizon_margin_px, prior_band=cfg.prior_band, fit_max_depth=cfg.fit_max_depth,
-        max_fit_points=cfg.max_fit_points, ransac_threshold=cfg.ransac_threshold,
-        ransac_iterations=cfg.ransac_iterations, min_inliers=cfg.min_inliers, max_tilt_deg=cfg.max_tilt_deg,
-    )  # fmt: skip
 
 
 def _setup(params: dict[str, Any]) -> tuple[PathsConfig, ProfileConfig, MasksConfig, CloudsConfig, FanoutConfig,
@@ -60,15 +49,9 @@ def _setup(params: dict[str, Any]) -> tuple[PathsConfig, ProfileConfig, MasksCon
     masks = load_section(params, "masks", MasksConfig)
     cfg = load_section(params, "clouds", CloudsConfig)
     fanout = load_section(params, "fanout", FanoutConfig)
-    if cfg.source not in ("stereo", "lidar"):
-        raise ParamsError(f"params key 'clouds.source' must be stereo or lidar, got {cfg.source!r}")
     if not Path(masks.store).exists():
         raise FileNotFoundError(f"masks={masks.name}: test-time mask store {masks.store} does not exist")
-    groups = {}
-    for group in profile.stereo_groups:
-        if group not in params["class_groups"]:
-            raise ParamsError(f"class group {group!r} is not in params class_groups {sorted(params['class_groups'])}")
-        groups[group] = list(params["class_groups"][group])
+    groups = {group: read_class_group(params, group) for group in profile.stereo_groups}
     return paths, profile, masks, cfg, fanout, groups
 
 
@@ -85,7 +68,6 @@ def run_shard(params: dict[str, Any], shard: int) -> None:
     """Stage clouds_shard@``shard``: every group's clouds of the shard's frames, with their records."""
     paths, profile, masks, cfg, fanout, groups = _setup(params)
     fanout.check(shard)
-    cp = cloud_params(cfg)
     frames = StoreReader(paths.frames, FRAMES)
     width = frames.split([s for s in ("train", "val", "test") if s in frames.splits][0]).map_shape[1]
     out_dir = shard_dir(paths.clouds_dir, shard)
@@ -95,9 +77,9 @@ def run_shard(params: dict[str, Any], shard: int) -> None:
     for group, classes in groups.items():
         splits = group_splits(paths, masks, cfg, group)
         disparity = Path(paths.disparity_dir) / f"{group}.zarr"
-        records = build_cloud_records(paths.frames, masks.store, staging / f"{group}.zarr", classes, cp,
-                                      source=cfg.source, disparity=disparity if cfg.source == "stereo" else None,
-                                      lidar_channel=cfg.lidar_channel, splits=splits, seed=int(params["seed"]),
+        records = build_cloud_records(paths.frames, masks.store, staging / f"{group}.zarr", classes, cfg,
+                                      disparity=disparity if cfg.source == "stereo" else None, splits=splits,
+                                      seed=read_seed(params),
                                       height_scale=width / KITTI_IMAGE_WIDTH, workers=profile.workers,
                                       shard_bytes=profile.shard_mb * 2**20,
                                       attrs={"group": group, "masks_name": masks.name, "oracle": masks.oracle},

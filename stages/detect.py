@@ -34,7 +34,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from pipeline.detector.data import CloudSet, check_confidence, prepare_input
+from pipeline.detector.config import DetectorConfig, DetectorTrainConfig
+from pipeline.detector.data import CloudSet, EmptyScopeError, check_channel, check_confidence, prepare_input
 from pipeline.detector.diagnostics import RecallCounter
 from pipeline.detector.model import detect_batch, load_detector
 from pipeline.geometry.boxes import alpha_from_ry, image_boxes, inside_image
@@ -44,8 +45,15 @@ from pipeline.kitti.labels import Labels, write_labels
 from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames
 from pipeline.store import CLOUDS, DETECTIONS, FRAMES, StoreReader, StoreWriter, replace_dir
 from pipeline.train.seeding import derive_seed
-from stages.config import DetectorConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
-from stages.detector_common import check_channel, clouds_path, detect_config, group_classes, set_threads
+from stages.config import (
+    PathsConfig,
+    load_section,
+    read_class_group,
+    read_params,
+    read_seed,
+    stage_parser,
+)
+from stages.detector_common import clouds_path, set_threads
 from stages.fanout import add_fanout_arguments, run_fanout
 
 STREAM_DETECT = 11
@@ -63,21 +71,19 @@ def detect_shard(group: str, params: dict[str, Any], shard: int) -> dict[str, An
     proposals and by the detections) to :func:`pipeline.shards.shard_dir`; returns the records.
     """
     paths = load_section(params, "paths", PathsConfig)
-    profile = load_section(params, "profile", ProfileConfig)
     det = load_section(params, "detector", DetectorConfig)
     fanout = load_section(params, "fanout", FanoutConfig)
     fanout.check(shard)
-    if profile.detector is not None:
-        set_threads(profile.detector)
-    classes = group_classes(params, group)
-    seed = int(params["seed"])
+    set_threads(load_section(params, "profile.detector", DetectorTrainConfig))
+    classes = tuple(read_class_group(params, group))
+    seed = read_seed(params)
     model, meta = load_detector(Path(paths.detector_models) / f"{group}.pt")
     cfg = model.cfg
     if list(cfg.classes) != list(classes):
         raise ValueError(f"detector model of group {group!r} detects {list(cfg.classes)}, params say {list(classes)}")
     source = clouds_path(paths.clouds_dir, group)
     check_channel(str(meta.get("channel")), cfg.use_confidence, source)
-    dcfg = detect_config(det)
+    dcfg = det.detect_config()
     frames = StoreReader(paths.frames, FRAMES)
     clouds = StoreReader(source, CLOUDS)
     splits = [s for s in clouds.splits if s != "train"]
@@ -109,9 +115,7 @@ def detect_shard(group: str, params: dict[str, Any], shard: int) -> dict[str, An
                     raw, inp = prepare_input(pts, cfg.num_points, cfg.use_confidence, rng, det.far_depth)
                     r = detect_batch(model.rpn, model.rcnn, torch.from_numpy(inp[None]), torch.from_numpy(raw[None]),
                                      dcfg, proposals=True)[0]  # fmt: skip
-                except ValueError as err:
-                    if "no point inside" not in str(err):
-                        raise
+                except EmptyScopeError:
                     empty += 1
                     r = {"boxes": np.zeros((0, 7)), "score": np.zeros(0), "cls": np.zeros(0, np.int64),
                          "proposals": np.zeros((0, 7))}  # fmt: skip
@@ -195,7 +199,7 @@ def merge(group: str, params: dict[str, Any]) -> dict[str, Any]:
                  producer="detect", expected={s: clouds.split_ids[s] for s in summary}, drop_attrs=("summary",),
                  attrs={"summary": summary})  # fmt: skip
     replace_dir(out_txt, final_txt)
-    post_nms = detect_config(det).proposals.post_nms
+    post_nms = det.test_proposals.post_nms
     for split, r in summary.items():
         print(f"detect@{group} {split}: {r['frames']} frames, {r['detections']} detections, {r['empty_cloud_frames']} "
               f"frames without points in scope, {r['dropped_outside_image']} detections outside the image dropped, "

@@ -29,7 +29,15 @@ from pipeline.eval.kitti import DIFFICULTIES, MIN_HEIGHT, evaluate, format_summa
 from pipeline.jsonio import write_json
 from pipeline.kitti.labels import Labels, columns_to_labels, write_labels
 from pipeline.store import DETECTIONS, FRAMES, StoreReader, replace_dir
-from stages.config import PathsConfig, ProfileConfig, load_section, read_params, stage_parser
+from stages.config import (
+    DataConfig,
+    PathsConfig,
+    ProfileConfig,
+    load_section,
+    read_class_group,
+    read_params,
+    stage_parser,
+)
 
 
 def _labels_of(split: Any, i: int, classes: list[str]) -> Labels:
@@ -66,9 +74,10 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
     paths = load_section(params, "paths", PathsConfig)
     profile = load_section(params, "profile", ProfileConfig)
     groups = list(profile.stereo_groups)
-    classes = [c for g in groups for c in params["class_groups"][g]]
+    classes = [c for g in groups for c in read_class_group(params, g)]
     eval_classes = [c for c in classes if c in ("Car", "Pedestrian", "Cyclist")]
-    scale = float(params["data"]["synth"]["scale"]) if params["data"]["name"] == "synthetic" else 1.0
+    data = load_section(params, "data", DataConfig)
+    scale = float(data.synth.scale) if data.name == "synthetic" else 1.0
     min_height = [h * scale for h in MIN_HEIGHT]
     frames = StoreReader(paths.frames, FRAMES)
     stores = {g: StoreReader(Path(paths.detections_dir) / f"{g}.zarr", DETECTIONS) for g in groups}

@@ -39,7 +39,7 @@ from typing import Any
 from pipeline.report.experiments import SPLIT_KEY, Experiment, comparison_partner, from_exp_show, from_files
 from pipeline.report.scenes import SceneInputs
 from pipeline.report.write import write_report
-from stages.config import PathsConfig, load_section, params_path, read_params, stage_parser
+from stages.config import PathsConfig, load_section, params_path, read_class_group, read_params, stage_parser
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,7 @@ def scene_inputs(args: Any, params: dict[str, Any], paths: PathsConfig, cfg: Rep
     ``--single-disparity`` where given (this run's ``paths.disparity_dir`` standing in for its own kind),
     else this run's and :func:`other_experiment`'s, fetched into a temporary folder removed on exit."""
     groups = params.get("profile", {}).get("stereo_groups") or []
-    class_groups = {g: list(params.get("class_groups", {}).get(g) or []) for g in groups}
+    class_groups = {g: read_class_group(params, g) for g in groups}
     own_split = bool(own.param(SPLIT_KEY))
     why_not = ("needs the disparity stores of a split and a single-decoder experiment (--split-disparity / "
                "--single-disparity, --compare-with, or --all-experiments with one of the other kind)")  # fmt: skip

@@ -23,6 +23,7 @@ from stages.config import (
     ProfileConfig,
     SegmentConfig,
     load_section,
+    read_class_groups,
     read_params,
     stage_parser,
 )
@@ -37,11 +38,11 @@ def main(argv: list[str] | None = None) -> None:
     cfg = load_section(params, "segment", SegmentConfig)
     if masks.name != "learned":
         raise ParamsError(f"stage segment writes the learned masks; masks={masks.name} does not use them")
-    device = profile.seg.device if profile.seg is not None else "cpu"
+    device = profile.seg.device
     model, meta = load_seg_model(paths.seg_model, device)
     mask_classes = list(StoreReader(paths.masks_gt, MASKS).attrs["classes"])  # type: ignore[arg-type]
     splits = [s for s in ("train", "val", "test") if s in StoreReader(paths.frames, FRAMES).splits]
-    groups = {g: list(c) for g, c in params["class_groups"].items()}
+    groups = read_class_groups(params)
     result = segment_store(model, paths.frames, masks.store, splits, cfg.min_area, mask_classes, gt_masks=paths.masks_gt,
                            eval_split="val", groups=groups, device=device,
                            shard_bytes=profile.shard_mb * 2**20)  # fmt: skip

@@ -23,7 +23,7 @@ from typing import Any
 
 from pipeline.kitti.submission import KITTI_TEST_FRAMES, write_submission
 from pipeline.store import FRAMES, StoreReader
-from stages.config import ParamsError, PathsConfig, load_section, read_params, stage_parser
+from stages.config import DataConfig, ParamsError, PathsConfig, load_section, read_params, stage_parser
 
 NOTE = "NO_TEST_SPLIT.txt"
 
@@ -40,7 +40,7 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
     cfg = load_section(params, "submission", SubmissionConfig)
     if not cfg.name or "/" in cfg.name or cfg.name.startswith("."):
         raise ParamsError(f"params key 'submission.name' must be a plain file name, got {cfg.name!r}")
-    data_name = params.get("data", {}).get("name")
+    data_name = load_section(params, "data", DataConfig).name
     out_dir = Path(cfg.dir)
     frames = StoreReader(paths.frames, FRAMES)
     shutil.rmtree(out_dir, ignore_errors=True)

@@ -16,12 +16,21 @@ from __future__ import annotations
 import json
 import shutil
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from pipeline.detector.data import AREA_SCOPE, CloudSet, GTDatabase, crop_to_scope
+from pipeline.detector.config import (
+    AugmentConfig,
+    DetectorConfig,
+    DetectorNetConfig,
+    DetectorTrainConfig,
+    PhaseConfig,
+    TargetConfig,
+)
+from pipeline.detector.data import AREA_SCOPE, CloudSet, GTDatabase, TrainingAugment, channel_kind, crop_to_scope
 from pipeline.detector.model import PointRCNN, RCNNPhase, collate, rcnn_loss, rpn_loss, save_detector
 from pipeline.detector.schedule import one_cycle_factory
 from pipeline.train import (
@@ -35,26 +44,14 @@ from pipeline.train import (
 )
 from pipeline.train.data import batches_per_epoch
 from stages.config import (
-    DetectorConfig,
-    DetectorPhaseConfig,
-    DetectorTrainConfig,
     PathsConfig,
-    ProfileConfig,
     load_section,
+    read_class_group,
     read_params,
+    read_seed,
     stage_parser,
 )
-from stages.detector_common import (
-    TrainingAugment,
-    augment_config,
-    channel_kind,
-    clouds_path,
-    group_classes,
-    net_config,
-    proposal_config,
-    set_threads,
-    target_config,
-)
+from stages.detector_common import clouds_path, set_threads
 
 
 class UsableFrames(torch.utils.data.Dataset[dict[str, Any]]):
@@ -73,7 +70,7 @@ class UsableFrames(torch.utils.data.Dataset[dict[str, Any]]):
         return self.base[self.index[i]]
 
 
-def _schedule(phase: DetectorPhaseConfig, prof: DetectorTrainConfig, det: DetectorConfig, seed: int) -> TrainSchedule:
+def _schedule(phase: PhaseConfig, prof: DetectorTrainConfig, det: DetectorConfig, seed: int) -> TrainSchedule:
     return TrainSchedule(
         epochs=phase.epochs, batch_size=phase.batch_size, lr=phase.lr, checkpoint_every=prof.checkpoint_every,
         log_every=prof.log_every, num_workers=prof.num_workers, seed=seed, grad_clip=det.optim.grad_clip,
@@ -89,15 +86,12 @@ def _optimizer(schedule: TrainSchedule, n: int, det: DetectorConfig) -> Any:
 
 def train(group: str, params: dict[str, Any]) -> None:
     paths = load_section(params, "paths", PathsConfig)
-    profile = load_section(params, "profile", ProfileConfig)
     det = load_section(params, "detector", DetectorConfig)
-    if profile.detector is None:
-        raise ValueError("params has no profile.detector section")
-    prof = profile.detector
+    prof = load_section(params, "profile.detector", DetectorTrainConfig)
     set_threads(prof)
-    classes = group_classes(params, group)
-    seed = int(params["seed"])
-    cfg = net_config(det, prof, classes)
+    classes = tuple(read_class_group(params, group))
+    seed = read_seed(params)
+    cfg = DetectorNetConfig.build(classes, det, prof)
     source = clouds_path(paths.clouds_dir, group)
     kind = channel_kind(source)
     base = CloudSet(source, paths.frames, "train", classes, train=True)
@@ -109,13 +103,13 @@ def train(group: str, params: dict[str, Any]) -> None:
     print(f"train_detector@{group}: {len(data)} train frames ({data.skipped} without points in scope left out, "
           f"{data.without_boxes} without GT boxes), GT database {len(db) if db else 0} objects "
           f"({time.perf_counter() - t0:.1f} s), channel 4 = {kind if cfg.use_confidence else 'unused'}")  # fmt: skip
-    augment = TrainingAugment(cfg, augment_config(det, prof), db, det.far_depth)
-    targets = target_config(det, prof)
+    augment = TrainingAugment(cfg, AugmentConfig.build(det, prof), db, det.far_depth)
+    targets = TargetConfig.build(det, prof)
     seed_everything(seed)
     model = PointRCNN(cfg)
     ckpt = Path(paths.checkpoints_dir) / f"detector_{group}"
-    key = {"group": group, "classes": list(classes), "detector": params["detector"],
-           "profile": params["profile"]["detector"], "channel": kind}  # fmt: skip
+    key = {"group": group, "classes": list(classes), "detector": asdict(det), "profile": asdict(prof),
+           "channel": kind}  # fmt: skip
     live = Path(paths.logs_dir)
     timings: dict[str, float] = {}
 
@@ -136,7 +130,7 @@ def train(group: str, params: dict[str, Any]) -> None:
 
         # phase 2: the RCNN on the fixed RPN
         s2 = _schedule(prof.rcnn, prof, det, seed)
-        phase = RCNNPhase(model.rpn, model.rcnn, proposal_config(det.train_proposals), targets)
+        phase = RCNNPhase(model.rpn, model.rcnn, det.train_proposals, targets)
         t = time.perf_counter()
         r2 = fit(
             phase, data, rcnn_loss, s2, ckpt / "rcnn",
@@ -163,9 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--group", required=True, help="class group (a key of params class_groups)")
     args = parser.parse_args(argv)
     params = read_params(args.params)
-    profile = load_section(params, "profile", ProfileConfig)
-    nproc = profile.detector.nproc if profile.detector is not None else 1
-    return run_maybe_distributed(nproc, lambda: train(args.group, params))
+    prof = load_section(params, "profile.detector", DetectorTrainConfig)
+    return run_maybe_distributed(prof.nproc, lambda: train(args.group, params))
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import shutil
 import time
+from dataclasses import asdict
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ from pipeline.masks.segment import (
 )
 from pipeline.masks.segnet import SegNet, SegNetConfig, save_seg_model
 from pipeline.train import MetricLogger, TrainSchedule, fit, seed_everything
-from stages.config import ParamsError, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
+from stages.config import PathsConfig, ProfileConfig, load_section, read_params, read_seed, stage_parser
 
 
 def make_validation(val: SegFrameSet, device: str) -> Any:
@@ -52,10 +53,8 @@ def main(argv: list[str] | None = None) -> None:
     params = read_params(args.params)
     paths = load_section(params, "paths", PathsConfig)
     profile = load_section(params, "profile", ProfileConfig)
-    if profile.seg is None:
-        raise ParamsError(f"profile {profile.name!r} has no 'seg' section (the segmentation network's schedule)")
     cfg = profile.seg
-    seed = int(params["seed"])
+    seed = read_seed(params)
     seed_everything(seed)
     train_set = SegFrameSet(paths.frames, paths.masks_gt, "train")
     n_val = len(SegFrameSet(paths.frames, paths.masks_gt, "val"))
@@ -79,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     start = time.perf_counter()
     result = fit(model, train_set, loss_fn, schedule, ckpt_dir, logger=MetricLogger(Path(paths.logs_dir) / "seg"),
                  val_fn=make_validation(val_set, cfg.device), augment=partial(augment_seg, crop=tuple(cfg.crop)),
-                 device=cfg.device, run_key={"seg": params["profile"]["seg"], "classes": list(config.classes)},
+                 device=cfg.device, run_key={"seg": asdict(cfg), "classes": list(config.classes)},
                  restart_on_mismatch=True)  # fmt: skip
     seconds = time.perf_counter() - start
     save_seg_model(paths.seg_model, result.model,  # type: ignore[arg-type]

@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from pipeline.clouds.build import CloudsConfig
+from pipeline.detector.config import DetectorConfig, DetectorNetConfig, DetectorTrainConfig
 from stages.compose_params import compose
 from stages.config import DataConfig, ParamsError, PathsConfig, ProfileConfig, load_section
 
@@ -39,6 +41,9 @@ def test_every_group_option_composes_and_loads(group: str, option: str) -> None:
     params = yaml.safe_load(compose(overrides, conf_dir=ROOT / "conf"))
     load_section(params, "paths", PathsConfig)
     load_section(params, "profile", ProfileConfig)
+    load_section(params, "profile.detector", DetectorTrainConfig)
+    load_section(params, "detector", DetectorConfig)
+    load_section(params, "clouds", CloudsConfig)
     data = load_section(params, "data", DataConfig)
     assert data.root != "???"
     if group == "data":
@@ -82,3 +87,18 @@ def test_dvc_yaml_paths_come_from_params() -> None:
             for part in ref.split("."):
                 assert part in node, f"stage {name}: ${{{ref}}} is not in params.yaml"
                 node = node[part]
+
+
+def test_a_value_the_library_schema_rejects_names_the_section() -> None:
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params["clouds"]["source"] = "radar"
+    with pytest.raises(ParamsError, match=r"section 'clouds'.*source must be one of"):
+        load_section(params, "clouds", CloudsConfig)
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params["profile"]["detector"]["sa_npoints"] = [64, 128, 32, 8]
+    sizes = load_section(params, "profile.detector", DetectorTrainConfig)  # sizes load; the network checks them
+    with pytest.raises(ValueError, match="sa_npoints"):
+        DetectorNetConfig.build(["Car"], load_section(params, "detector", DetectorConfig), sizes)
+    del params["profile"]["detector"]["threads"]
+    with pytest.raises(ParamsError, match=r"'profile\.detector\.threads'.*[Mm]issing"):
+        load_section(params, "profile.detector", DetectorTrainConfig)

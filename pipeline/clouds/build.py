@@ -10,7 +10,7 @@ Per frame:
 2. Points outside PointRCNN's area scope (x [-40, 40], y [-1, 3], z [0, 70.4] m by default) are dropped.
 3. Foreground: points of pixels whose test-time mask instance has one of the group's classes or a type
    the detector trains as one of them (Van as Car, Person_sitting as Pedestrian: PointRCNN's
-   INCLUDE_SIMILAR_TYPE, :data:`pipeline.detector.config.SIMILAR_TYPE`), so a van's boxes train on its
+   INCLUDE_SIMILAR_TYPE, :data:`pipeline.classes.SIMILAR_TYPE`), so a van's boxes train on its
    points, and a car the masks call a van keeps its points.
 4. Ground plane, as 3DOP does for stereo: RANSAC on the points of the road region -- the ``road`` map
    when the masks store has one (external Cityscapes label maps), otherwise the background pixels
@@ -27,16 +27,16 @@ and counted (``empty_frames`` in the measurements); the detector sees an empty s
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from pipeline.classes import foreground_classes
 from pipeline.clouds import kernels
 from pipeline.clouds.metrics import frame_measurements
-from pipeline.detector.config import SIMILAR_TYPE
 from pipeline.framewise import map_frames
 from pipeline.geometry.frames import rect_to_image, stereo_baseline
 from pipeline.geometry.planes import nominal_plane, plane_angle_deg, ransac_plane
@@ -46,30 +46,33 @@ from pipeline.store import CLOUDS, DEFAULT_SHARD_BYTES, DISPARITY, FRAMES, MASKS
 
 REGIONS = ("auto", "road", "below_horizon")
 LIDAR_CHANNELS = ("one", "reflectance")
+SOURCES = ("stereo", "lidar")
 
 
 @dataclass(frozen=True)
 class CloudParams:
-    """Knobs of the cloud construction (units: metres, pixels of disparity, degrees)."""
+    """Knobs of the cloud construction (units: metres, pixels of disparity, degrees); values in conf/clouds/."""
 
-    min_disparity: float = 1.0
-    max_depth: float = 80.0
-    x_range: tuple[float, float] = (-40.0, 40.0)
-    y_range: tuple[float, float] = (-1.0, 3.0)
-    z_range: tuple[float, float] = (0.0, 70.4)
-    ground_tau: float = 0.2
-    camera_height: float = 1.65
-    region: str = "auto"
-    horizon_margin_px: float = 0.0
-    prior_band: float = 0.6
-    fit_max_depth: float = 40.0
-    max_fit_points: int = 4000
-    ransac_threshold: float = 0.1
-    ransac_iterations: int = 100
-    min_inliers: int = 100
-    max_tilt_deg: float = 10.0
+    min_disparity: float
+    max_depth: float
+    x_range: tuple[float, float]
+    y_range: tuple[float, float]
+    z_range: tuple[float, float]
+    ground_tau: float
+    camera_height: float
+    region: str
+    horizon_margin_px: float
+    prior_band: float
+    fit_max_depth: float
+    max_fit_points: int
+    ransac_threshold: float
+    ransac_iterations: int
+    min_inliers: int
+    max_tilt_deg: float
 
     def __post_init__(self) -> None:
+        for name in ("x_range", "y_range", "z_range"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
         if self.region not in REGIONS:
             raise ValueError(f"clouds region must be one of {REGIONS}, got {self.region!r}")
         if not (self.min_disparity > 0 and self.max_depth > 0 and self.ground_tau >= 0):
@@ -77,6 +80,26 @@ class CloudParams:
 
     def scope(self) -> np.ndarray:
         return np.array([*self.x_range, *self.y_range, *self.z_range], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class CloudsConfig(CloudParams):
+    """Params section ``clouds``: where the points come from, and the construction knobs."""
+
+    source: str  # stereo (pseudo-LiDAR from disparity) | lidar (the frames store's scans: the upper bound)
+    lidar_channel: str  # source=lidar: 4th channel 1 (one) or the reflectance
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.source not in SOURCES:
+            raise ValueError(f"clouds source must be one of {SOURCES}, got {self.source!r}")
+        if self.lidar_channel not in LIDAR_CHANNELS:
+            raise ValueError(f"clouds lidar_channel must be one of {LIDAR_CHANNELS}, got {self.lidar_channel!r}")
+
+    def construction(self) -> dict[str, Any]:
+        """The :class:`CloudParams` knobs as a JSON-compatible dict (the clouds store's ``params`` attribute)."""
+        return {f.name: list(v) if isinstance(v, tuple) else v for f in fields(CloudParams)
+                for v in [getattr(self, f.name)]}  # fmt: skip
 
 
 @dataclass
@@ -119,12 +142,6 @@ def region_mask(instance: np.ndarray, road: np.ndarray | None, P2: np.ndarray, p
     region = instance == 0
     region[: max(min(horizon_top_row(P2, params), region.shape[0]), 0)] = False
     return region
-
-
-def foreground_classes(classes: list[str] | tuple[str, ...]) -> list[str]:
-    """The mask classes whose points are a group's foreground: ``classes`` and the types trained as one of
-    them (:data:`SIMILAR_TYPE`), e.g. ``["Car"]`` -> ``["Car", "Van"]``."""
-    return [*classes, *[t for t, c in SIMILAR_TYPE.items() if c in classes and t not in classes]]
 
 
 def instance_lookup(types: np.ndarray, store_classes: list[str], classes: list[str]) -> np.ndarray:
@@ -274,25 +291,22 @@ def _frame_at(job: _Job, offsets: dict[str, int], split: str, index: int) -> dic
     return _frame(job, split, offsets[split] + index)
 
 
-def build_clouds(frames: str | Path, masks: str | Path, out: str | Path, classes: list[str], params: CloudParams,
-                 source: str = "stereo", disparity: str | Path | None = None, lidar_channel: str = "one",
-                 splits: list[str] | None = None, measure_splits: tuple[str, ...] = ("val",), seed: int = 0,
+def build_clouds(frames: str | Path, masks: str | Path, out: str | Path, classes: list[str], params: CloudsConfig,
+                 disparity: str | Path | None = None, splits: list[str] | None = None, measure_splits: tuple[str, ...] = ("val",), seed: int = 0,
                  height_scale: float = 1.0, workers: int = 1, shard_bytes: int = DEFAULT_SHARD_BYTES,
                  attrs: dict[str, Any] | None = None, progress: bool = True) -> dict[str, Any]:  # fmt: skip
     """Write the clouds of ``classes`` for ``splits`` (default: every split of the frames store that the
     masks (and disparity) stores hold) to ``out``; returns per-split statistics and, for
     ``measure_splits``, the measurements of :func:`pipeline.clouds.metrics.summarize`.
     """
-    stats = build_cloud_records(frames, masks, out, classes, params, source=source, disparity=disparity,
-                                lidar_channel=lidar_channel, splits=splits, measure_splits=measure_splits, seed=seed,
+    stats = build_cloud_records(frames, masks, out, classes, params, disparity=disparity, splits=splits, measure_splits=measure_splits, seed=seed,
                                 height_scale=height_scale, workers=workers, shard_bytes=shard_bytes, attrs=attrs,
                                 progress=progress)  # fmt: skip
     return summarize_records(stats)
 
 
 def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, classes: list[str],
-                        params: CloudParams, source: str = "stereo", disparity: str | Path | None = None,
-                        lidar_channel: str = "one", splits: list[str] | None = None,
+                        params: CloudsConfig, disparity: str | Path | None = None, splits: list[str] | None = None,
                         measure_splits: tuple[str, ...] = ("val",), seed: int = 0, height_scale: float = 1.0,
                         workers: int = 1, shard_bytes: int = DEFAULT_SHARD_BYTES, attrs: dict[str, Any] | None = None,
                         progress: bool = True, frame_ranges: dict[str, range] | None = None
@@ -304,8 +318,7 @@ def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, 
     ``frame_ranges``: per split, the frame indices to write (one shard, :mod:`pipeline.shards`);
     seeds use a frame's index in its split, so a shard's clouds are those of a run over every frame.
     """
-    if source not in ("stereo", "lidar"):
-        raise ValueError(f"clouds source must be 'stereo' or 'lidar', got {source!r}")
+    source, lidar_channel = params.source, params.lidar_channel
     if source == "stereo" and disparity is None:
         raise ValueError("a stereo cloud needs the disparity store")
     fstore = StoreReader(frames, FRAMES)
@@ -342,7 +355,7 @@ def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, 
                attrs={"classes": list(classes), "foreground_classes": foreground_classes(classes), "source": source,
                       "masks": str(masks),
                       "lidar_channel": lidar_channel if source == "lidar" else None,
-                      "params": {k: list(v) if isinstance(v, tuple) else v for k, v in params.__dict__.items()},
+                      "params": params.construction(),
                       **(attrs or {})},
                progress=progress, on_result=on_result)  # fmt: skip
     return stats

@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.detector.config import SIMILAR_TYPE, AugmentConfig
+from pipeline.classes import SIMILAR_TYPE
+from pipeline.detector.config import AugmentConfig, DetectorNetConfig
 from pipeline.geometry.boxes import points_in_boxes, wrap_angle
 from pipeline.geometry.iou import box3d_overlap
 from pipeline.kitti.labels import Labels, columns_to_labels
@@ -28,6 +29,11 @@ class DetectorInputError(ValueError):
 
     def __init__(self, message: str) -> None:
         super().__init__(message)
+
+
+class EmptyScopeError(DetectorInputError):
+    """A cloud with no point inside the detector's area scope: the frame gets no detections (the caller
+    counts it) and is left out of training. Pickles, so it crosses a process pool unchanged."""
 
 
 def crop_to_scope(points: np.ndarray) -> np.ndarray:
@@ -238,12 +244,46 @@ def prepare_input(points: np.ndarray, num_points: int, use_confidence: bool, rng
 
     Returns the sampled points (num_points, 4) float32 and the network input (num_points, 3 [+ 1])
     float32: xyz, and with ``use_confidence`` the 4th channel shifted by -0.5 (as PointRCNN feeds its
-    intensity channel). No point inside the scope is a ValueError for the caller to name the frame.
+    intensity channel). No point inside the scope is an :class:`EmptyScopeError` for the caller to count
+    (detection) or name the frame.
     """
     p = crop_to_scope(points)
     if len(p) == 0:
-        raise ValueError("no point inside the detector's area scope")
+        raise EmptyScopeError("no point inside the detector's area scope")
     raw = np.ascontiguousarray(p[sample_points(p, num_points, rng, far_depth)], np.float32)
     if use_confidence:
         return raw, np.column_stack([raw[:, :3], raw[:, 3] - 0.5]).astype(np.float32)
     return raw, np.ascontiguousarray(raw[:, :3], np.float32)
+
+
+def channel_kind(path: str | Path) -> str:
+    """What the clouds' 4th channel holds: ``confidence`` (stereo clouds) or ``lidar:<channel>``."""
+    attrs = StoreReader(path, CLOUDS).attrs
+    source = attrs.get("source", "stereo")
+    return "confidence" if source == "stereo" else f"{source}:{attrs.get('lidar_channel')}"
+
+
+def check_channel(model_kind: str, use_confidence: bool, path: str | Path) -> None:
+    """A model that reads the confidence channel must get clouds with the channel it was trained on."""
+    kind = channel_kind(path)
+    if use_confidence and kind != model_kind:
+        raise DetectorInputError(
+            f"{path}: the detector was trained with the 4th point channel as {model_kind!r} "
+            f"(detector.use_confidence=true) but these clouds carry {kind!r}; retrain the detector on these "
+            "clouds or use a model with detector.use_confidence=false"
+        )
+
+
+class TrainingAugment:
+    """The ``augment`` hook of the training loop: GT sampling, global augmentation, input sampling."""
+
+    def __init__(self, net: DetectorNetConfig, aug: AugmentConfig, db: GTDatabase | None, far_depth: float) -> None:
+        self.net, self.aug, self.db, self.far_depth = net, aug, db, far_depth
+
+    def __call__(self, sample: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+        s = sample
+        if self.db is not None and self.aug.gt_sampling:
+            s = gt_sample(s, self.db, self.aug, rng)
+        s = global_augment(s, self.aug, rng)
+        raw, inp = prepare_input(s["points"], self.net.num_points, self.net.use_confidence, rng, self.far_depth)
+        return {"input": inp, "raw": raw, "boxes": s["boxes"], "box_class": s["box_class"]}

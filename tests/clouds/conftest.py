@@ -3,12 +3,14 @@ disparity from ray-plane intersection, and the stores (frames, masks, disparity)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
+from pipeline.clouds.build import CloudsConfig
 from pipeline.geometry.frames import image_to_rect
 from pipeline.geometry.planes import normalize_plane
 from pipeline.kitti.calib import Calibration, write_calib
@@ -16,6 +18,16 @@ from pipeline.kitti.images import write_image
 from pipeline.kitti.labels import CLASSES, Labels, labels_to_columns, write_labels
 from pipeline.kitti.layout import KittiRoot, write_split
 from pipeline.store import DISPARITY, FRAMES, MASKS, StoreWriter
+from stages.config import load_section
+
+CONF = Path(__file__).resolve().parents[2] / "conf"
+
+
+def clouds_config(**overrides: object) -> CloudsConfig:
+    """The clouds section as conf/clouds/stereo.yaml declares it (the code holds no defaults), with overrides."""
+    section = yaml.safe_load((CONF / "clouds" / "stereo.yaml").read_text())
+    return replace(load_section({"clouds": section}, "clouds", CloudsConfig), **overrides)  # type: ignore[arg-type]
+
 
 H, W = 100, 160
 FU, CU, CV, BASELINE = 100.0, 80.0, 40.0, 0.54

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pipeline.clouds.build import (
-    CloudParams,
+    CloudsConfig,
     build_clouds,
     foreground_classes,
     group_foreground,
@@ -22,12 +22,12 @@ from pipeline.geometry.frames import stereo_baseline
 from pipeline.geometry.planes import nominal_plane, plane_angle_deg, plane_distance, plane_height_error
 from pipeline.geometry.points import disparity_to_points
 from pipeline.store import CLOUDS, StoreError, StoreReader
-from tests.clouds.conftest import H, Stores, W, World
+from tests.clouds.conftest import H, Stores, W, World, clouds_config
 
-PARAMS = CloudParams(camera_height=1.6, min_inliers=50)
+PARAMS = clouds_config(camera_height=1.6, min_inliers=50)
 
 
-def _cloud(world: World, params: CloudParams = PARAMS, road: np.ndarray | None = None):
+def _cloud(world: World, params: CloudsConfig = PARAMS, road: np.ndarray | None = None):
     lookup = np.array([False, True])  # instance 1 (the car) is foreground
     return stereo_cloud(world.disparity, world.confidence, world.instance, lookup, road, world.calib.P2,
                         stereo_baseline(world.calib), params, seed=0)  # fmt: skip
@@ -189,11 +189,11 @@ def test_a_van_mask_is_car_foreground(stores: Stores, tmp_path, mask_type: str, 
 
 def test_lidar_store(stores: Stores) -> None:
     out = stores.frames.parent / "lidar.zarr"
-    summary = build_clouds(stores.frames, stores.masks, out, ["Car"], PARAMS, source="lidar", lidar_channel="one",
+    summary = build_clouds(stores.frames, stores.masks, out, ["Car"], replace(PARAMS, source="lidar", lidar_channel="one"),
                            progress=False)  # fmt: skip
     assert summary["train"]["frames"] == 2 and StoreReader(out, CLOUDS).attrs["source"] == "lidar"
     with pytest.raises(ValueError, match="disparity store"):
-        build_clouds(stores.frames, stores.masks, out, ["Car"], PARAMS, source="stereo", progress=False)
+        build_clouds(stores.frames, stores.masks, out, ["Car"], replace(PARAMS, source="stereo"), progress=False)
 
 
 def test_mismatched_stores_name_the_store_and_frame(stores: Stores, tmp_path) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.clouds.build import CloudParams, build_clouds
+from pipeline.clouds.build import build_clouds
 from pipeline.geometry.frames import velo_to_rect
 from pipeline.kitti.calib import read_calib
 from pipeline.kitti.export import cloud_to_velodyne, export_clouds
@@ -16,13 +16,13 @@ from pipeline.kitti.layout import KittiRoot, read_split
 from pipeline.kitti.planes import read_plane
 from pipeline.kitti.velodyne import read_velodyne
 from pipeline.store import CLOUDS, StoreReader
-from tests.clouds.conftest import Stores
+from tests.clouds.conftest import Stores, clouds_config
 
 
 @pytest.mark.parametrize("files", ["hardlink", "symlink", "copy"])
 def test_round_trip(stores: Stores, tmp_path: Path, files: str) -> None:
     clouds = tmp_path / "clouds.zarr"
-    build_clouds(stores.frames, stores.masks, clouds, ["Car"], CloudParams(camera_height=1.6, min_inliers=50),
+    build_clouds(stores.frames, stores.masks, clouds, ["Car"], clouds_config(camera_height=1.6, min_inliers=50),
                  disparity=stores.disparity, progress=False)  # fmt: skip
     out = tmp_path / "export" / "car"
     summary = export_clouds(clouds, stores.frames, stores.root, out, files=files)
@@ -60,7 +60,7 @@ def test_cloud_to_velodyne_inverts_the_calibration(stores: Stores) -> None:
 
 def test_missing_source_file_is_named(stores: Stores, tmp_path: Path) -> None:
     clouds = tmp_path / "clouds.zarr"
-    build_clouds(stores.frames, stores.masks, clouds, ["Car"], CloudParams(camera_height=1.6), disparity=stores.disparity,
+    build_clouds(stores.frames, stores.masks, clouds, ["Car"], clouds_config(camera_height=1.6), disparity=stores.disparity,
                  progress=False)  # fmt: skip
     KittiRoot(stores.root).image_2("val", "000002").unlink()
     with pytest.raises(FileNotFoundError, match=r"image_2/000002.png: missing in the source KITTI root"):

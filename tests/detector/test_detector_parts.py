@@ -10,13 +10,13 @@ import pytest
 import torch
 
 from pipeline.detector.coder import BinLayout, decode, encode, one_hot_vector
-from pipeline.detector.config import AugmentConfig, DetectorNetConfig
 from pipeline.detector.data import global_augment, sample_points
 from pipeline.detector.losses import bin_regression_loss, sigmoid_focal_loss
 from pipeline.detector.proposals import nms_aligned, nms_aligned_reference, nms_rotated
 from pipeline.detector.roi import from_canonical_boxes, roi_pool, to_canonical_boxes, to_canonical_points
 from pipeline.detector.targets import rpn_point_labels
 from pipeline.geometry.boxes import corners_3d
+from tests.detector import configs
 
 RPN_LAYOUT = BinLayout(3.0, 0.5, 12)
 RCNN_LAYOUT = BinLayout(1.5, 0.5, 9, fine_heading=True)
@@ -168,16 +168,16 @@ def test_global_augment_keeps_points_in_boxes() -> None:
                            20 - local[:, 0] * s + local[:, 2] * c, np.ones(50)]).astype(np.float32)  # fmt: skip
     assert points_in_boxes(pts[:, :3], box).all()
     for seed in range(6):
-        out = global_augment({"points": pts, "boxes": box, "box_class": np.array([0])}, AugmentConfig(),
+        out = global_augment({"points": pts, "boxes": box, "box_class": np.array([0])}, configs.augment(),
                              np.random.default_rng(seed))  # fmt: skip
         assert points_in_boxes(out["points"][:, :3], out["boxes"]).all()
 
 
 def test_config_rejects_bad_values() -> None:
     with pytest.raises(ValueError, match="classes"):
-        DetectorNetConfig(classes=("Truck",))
+        configs.net(classes=("Truck",))
     with pytest.raises(ValueError, match="sa_npoints"):
-        DetectorNetConfig(num_points=1000)
+        configs.net(num_points=1000)
 
 
 def test_use_confidence_switches_the_input_channel() -> None:
@@ -193,7 +193,7 @@ def test_use_confidence_switches_the_input_channel() -> None:
         assert raw.shape == (128, 4) and inp.shape == (128, 4 if use else 3)
         if use:
             assert np.allclose(inp[:, 3], raw[:, 3] - 0.5)
-        rpn = RPN(DetectorNetConfig(use_confidence=use, **small)).eval()  # type: ignore[arg-type]
+        rpn = RPN(configs.net(use_confidence=use, **small)).eval()  # type: ignore[arg-type]
         with torch.no_grad():
             out = rpn(torch.from_numpy(inp[None]))
         assert out["cls"].shape == (1, 128, 1) and out["reg"].shape == (1, 128, 76)
@@ -203,12 +203,11 @@ def test_use_confidence_switches_the_input_channel() -> None:
 
 
 def test_rpn_and_rcnn_losses_and_detection_on_a_tiny_net() -> None:
-    from pipeline.detector.config import DetectConfig, ProposalConfig, TargetConfig
     from pipeline.detector.data import prepare_input
     from pipeline.detector.model import PointRCNN, RCNNPhase, collate, detect_batch, rcnn_loss, rpn_loss
 
     torch.manual_seed(0)
-    cfg = DetectorNetConfig(num_points=256, width=0.125, sa_npoints=(128, 64, 32, 8), roi_points=32,
+    cfg = configs.net(num_points=256, width=0.125, sa_npoints=(128, 64, 32, 8), roi_points=32,
                             rcnn_npoints=(8, 4), rcnn_nsample=8)  # fmt: skip
     model = PointRCNN(cfg)
     rng = np.random.default_rng(0)
@@ -220,31 +219,30 @@ def test_rpn_and_rcnn_losses_and_detection_on_a_tiny_net() -> None:
         raw, inp = prepare_input(pts, 256, True, rng)
         samples.append({"input": inp, "raw": raw, "boxes": boxes, "box_class": np.zeros(len(boxes), np.int64)})
     batch = collate(samples)
-    losses = rpn_loss(model.rpn, batch, cfg, TargetConfig())
+    losses = rpn_loss(model.rpn, batch, cfg, configs.targets())
     assert torch.isfinite(losses["total"]) and float(losses["rpn_loc"].detach()) > 0
     losses["total"].backward()
-    phase = RCNNPhase(model.rpn, model.rcnn, ProposalConfig(pre_nms=200, post_nms=16), TargetConfig(rois_per_frame=8))
+    phase = RCNNPhase(model.rpn, model.rcnn, configs.train_proposals(pre_nms=200, post_nms=16), configs.targets(rois_per_frame=8))
     phase.train()
     assert not phase.rpn.training  # the RPN stays fixed in eval mode
     out = rcnn_loss(phase, batch)
     assert isinstance(out["total"], torch.Tensor) and torch.isfinite(out["total"])
     # no proposal and no GT box in the batch: a zero loss, no crash
-    empty = RCNNPhase(model.rpn, model.rcnn, ProposalConfig(split_depth=0.0, max_depth=0.0), TargetConfig())
+    empty = RCNNPhase(model.rpn, model.rcnn, configs.train_proposals(split_depth=0.0, max_depth=0.0), configs.targets())
     none = rcnn_loss(empty.train(), collate([samples[1]]))
     assert float(torch.as_tensor(none["total"]).detach()) == 0.0
     model.eval()
-    res = detect_batch(model.rpn, model.rcnn, batch["points"], batch["raw"], DetectConfig(score_threshold=0.0))
+    res = detect_batch(model.rpn, model.rcnn, batch["points"], batch["raw"], configs.detect(score_threshold=0.0))
     assert len(res) == 2 and all(r["boxes"].shape[1] == 7 and len(r["score"]) == len(r["boxes"]) for r in res)
     assert all(np.all(np.diff(r["score"]) <= 0) for r in res)  # best first
 
 
 def test_two_class_group_losses_and_detection() -> None:
-    from pipeline.detector.config import DetectConfig, ProposalConfig, TargetConfig
     from pipeline.detector.data import prepare_input
     from pipeline.detector.model import PointRCNN, RCNNPhase, collate, detect_batch, rcnn_loss, rpn_loss
 
     torch.manual_seed(1)
-    cfg = DetectorNetConfig(classes=("Pedestrian", "Cyclist"), num_points=256, width=0.125,
+    cfg = configs.net(classes=("Pedestrian", "Cyclist"), num_points=256, width=0.125,
                             sa_npoints=(128, 64, 32, 8), roi_points=32, rcnn_npoints=(8, 4), rcnn_nsample=8)  # fmt: skip
     model = PointRCNN(cfg)
     rng = np.random.default_rng(2)
@@ -253,10 +251,10 @@ def test_two_class_group_losses_and_detection() -> None:
                            rng.random(800)]).astype(np.float32)  # fmt: skip
     raw, inp = prepare_input(pts, 256, True, rng)
     batch = collate([{"input": inp, "raw": raw, "boxes": boxes, "box_class": np.array([0, 1])}])
-    losses = rpn_loss(model.rpn, batch, cfg, TargetConfig())
+    losses = rpn_loss(model.rpn, batch, cfg, configs.targets())
     assert model.rpn(batch["points"])["cls"].shape == (1, 256, 2) and torch.isfinite(losses["total"])
-    phase = RCNNPhase(model.rpn, model.rcnn, ProposalConfig(pre_nms=200, post_nms=16), TargetConfig(rois_per_frame=8))
+    phase = RCNNPhase(model.rpn, model.rcnn, configs.train_proposals(pre_nms=200, post_nms=16), configs.targets(rois_per_frame=8))
     out = rcnn_loss(phase.train(), batch)
     assert torch.isfinite(torch.as_tensor(out["total"]).detach())
-    res = detect_batch(model.eval().rpn, model.rcnn, batch["points"], batch["raw"], DetectConfig(score_threshold=0.0))
+    res = detect_batch(model.eval().rpn, model.rcnn, batch["points"], batch["raw"], configs.detect(score_threshold=0.0))
     assert set(res[0]["cls"].tolist()) <= {0, 1}

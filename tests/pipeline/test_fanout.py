@@ -15,14 +15,15 @@ import pytest
 import torch
 import yaml
 
+from pipeline.detector.config import DetectorConfig, DetectorNetConfig, DetectorTrainConfig
+from pipeline.detector.data import channel_kind
 from pipeline.detector.model import PointRCNN, save_detector
 from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames, shard_range, shards_root
 from pipeline.stereo.model import HD3Stereo, StereoNetConfig
 from pipeline.stereo.persist import save_stereo_model
 from pipeline.store import CLOUDS, DETECTIONS, DISPARITY, FRAMES, StoreError, StoreReader
 from stages.compose_params import compose
-from stages.config import DetectorConfig, ParamsError, ProfileConfig, load_section
-from stages.detector_common import channel_kind, net_config
+from stages.config import ParamsError, load_section
 from tests.reliability.killing import fingerprint
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -129,10 +130,10 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
         _run("stages.clouds", params_file)
     # one detector for both (its random weights must be the same)
     params = _params(one, [0])
-    prof = load_section(params, "profile", ProfileConfig).detector
+    prof = load_section(params, "profile.detector", DetectorTrainConfig)
     assert prof is not None
     torch.manual_seed(0)
-    model = PointRCNN(net_config(load_section(params, "detector", DetectorConfig), prof, ("Car",)))
+    model = PointRCNN(DetectorNetConfig.build(("Car",), load_section(params, "detector", DetectorConfig), prof))
     for root in (one, three):
         save_detector(root / "models" / "detector" / "car.pt", model, {"channel": channel_kind(root / "clouds" / "car.zarr")})
     # An untrained detector proposes nothing; a stand-in that puts one box at the centroid of the

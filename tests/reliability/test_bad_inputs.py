@@ -164,8 +164,9 @@ def test_missing_params_file_and_a_bad_seed(tmp_path: Path) -> None:
 
 def test_disparity_map_unlike_its_frames_masks_is_refused_by_the_clouds(tmp_path: Path, kitti_calib: Calibration) -> None:
     """A disparity store written for other image sizes: stage clouds names the store, frame and both shapes."""
-    from pipeline.clouds.build import CloudParams, build_clouds
+    from pipeline.clouds.build import build_clouds
     from pipeline.store import MASKS
+    from tests.clouds.conftest import clouds_config
 
     h, w = 8, 10
     with StoreWriter(tmp_path / "frames.zarr", FRAMES, producer="ingest", attrs={"classes": ["Car"]}) as st:
@@ -182,5 +183,5 @@ def test_disparity_map_unlike_its_frames_masks_is_refused_by_the_clouds(tmp_path
     with pytest.raises(StoreError, match=r"car\.zarr: frame 000004 \(val\) disparity is \(8, 9\) but its masks in "
                                          r".*masks\.zarr are \(8, 10\)"):  # fmt: skip
         build_clouds(tmp_path / "frames.zarr", tmp_path / "masks.zarr", tmp_path / "clouds.zarr", ["Car"],
-                     CloudParams(), disparity=tmp_path / "car.zarr", progress=False)  # fmt: skip
+                     clouds_config(), disparity=tmp_path / "car.zarr", progress=False)  # fmt: skip
     assert not (tmp_path / "clouds.zarr").exists()

@@ -15,6 +15,8 @@ from typing import Any
 import pytest
 import yaml
 
+from pipeline.detector.config import DetectorConfig, DetectorNetConfig, DetectorTrainConfig
+from pipeline.detector.data import channel_kind
 from pipeline.detector.model import PointRCNN, save_detector
 from pipeline.masks.segment import seg_classes
 from pipeline.masks.segnet import SegNet, SegNetConfig, save_seg_model
@@ -23,8 +25,7 @@ from pipeline.stereo.persist import save_stereo_model
 from pipeline.store import CLOUDS, DEPTH_GT, DETECTIONS, DISPARITY, FRAMES, MASKS, StoreReader, StoreSchema
 from stages import synthesize
 from stages.compose_params import compose
-from stages.config import DetectorConfig, ProfileConfig, load_section
-from stages.detector_common import channel_kind, net_config
+from stages.config import load_section
 from tests.reliability.killing import STORE_WRITE, fingerprint, kill_mid_write, temporaries
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -196,9 +197,9 @@ def test_export_clouds_killed_mid_write(world: Path) -> None:
 
 def _detector_model(world: Path) -> None:
     params = yaml.safe_load((world / "params.yaml").read_text())
-    prof = load_section(params, "profile", ProfileConfig).detector
+    prof = load_section(params, "profile.detector", DetectorTrainConfig)
     assert prof is not None
-    net = net_config(load_section(params, "detector", DetectorConfig), prof, ("Car",))
+    net = DetectorNetConfig.build(("Car",), load_section(params, "detector", DetectorConfig), prof)
     save_detector(world / "models" / "detector" / "car.pt", PointRCNN(net),
                   {"channel": channel_kind(world / "clouds" / "car.zarr")})  # untrained: the output's content is moot  # fmt: skip
 

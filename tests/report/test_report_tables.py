@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from pipeline.report.experiments import Experiment, from_exp_show
 from pipeline.report.tables import TABLES, build_table
 from pipeline.report.write import write_report
 from stages import report as report_stage
+from stages.config import PathsConfig
 
 ROWS = {  # ablation row -> (stereo.model.split, stereo.loss.alpha, detector.use_confidence)
     "hd3_baseline": (False, 0.0, False), "split_depth": (True, 0.0, False),
@@ -181,8 +183,7 @@ def test_report_stage_on_this_run_and_on_saved_experiments(tmp_path: Path) -> No
     (metrics / "stereo.json").write_text(json.dumps(stereo(0.04)))
     (metrics / "detection.json").write_text(json.dumps(detection(30.0)))
     p = params("none", 0)
-    p["paths"] = {k: str(tmp_path / k) for k in ("synthetic_root", "frames", "depth_gt", "masks_gt", "disparity_dir",
-                  "models_dir", "logs_dir", "plots_dir", "stereo_models", "checkpoints_dir")}  # fmt: skip
+    p["paths"] = {f.name: str(tmp_path / f.name) for f in fields(PathsConfig)}
     p["paths"]["metrics_dir"] = str(metrics)
     p["report"] = {"dir": str(tmp_path / "report")}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(p))

@@ -6,6 +6,7 @@ import json
 import os
 import shutil
 import subprocess
+from dataclasses import fields
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -20,6 +21,7 @@ from pipeline.kitti.labels import CLASSES, Labels, labels_to_columns
 from pipeline.report.figures import bev_view, depth_comparison
 from pipeline.report.scenes import SceneInputs, car_points, scene_figures
 from pipeline.store import CLOUDS, DETECTIONS, DISPARITY, FRAMES, MASKS, StoreWriter
+from stages.config import PathsConfig
 from tests.conftest import KITTI_CALIB_000000
 
 CAR = np.array([1.5, 1.6, 3.9, 0.0, 1.65, 15.0, -np.pi / 2])  # h w l x y z ry: facing away, 15 m ahead
@@ -210,8 +212,7 @@ def test_report_stage_draws_the_bev_views_and_with_a_second_disparity_fig1(store
     from tests.report.test_report_tables import params
 
     p = params("none", 0)
-    p["paths"] = {k: str(tmp_path / k) for k in ("synthetic_root", "depth_gt", "models_dir", "logs_dir", "plots_dir",
-                                                 "stereo_models", "checkpoints_dir", "metrics_dir")}  # fmt: skip
+    p["paths"] = {f.name: str(tmp_path / f.name) for f in fields(PathsConfig)}
     p["paths"].update(frames=str(stores / "frames.zarr"), clouds_dir=str(stores / "clouds"),
                       detections_dir=str(stores / "detections"), masks_gt=str(stores / "masks_gt.zarr"),
                       disparity_dir=str(stores / "split"))  # fmt: skip
@@ -282,8 +283,7 @@ def test_report_draws_fig1_beside_the_least_different_experiment_of_the_other_ki
 
     repo, single_rev, split_rev = _repo_with_disparity(stores, tmp_path)
     p = params("none", 0)  # this run: split decoders, its disparity in the workspace (the "split" store)
-    p["paths"] = {k: str(tmp_path / k) for k in ("synthetic_root", "depth_gt", "models_dir", "logs_dir", "plots_dir",
-                                                 "stereo_models", "checkpoints_dir", "metrics_dir")}  # fmt: skip
+    p["paths"] = {f.name: str(tmp_path / f.name) for f in fields(PathsConfig)}
     p["paths"].update(frames=str(stores / "frames.zarr"), clouds_dir=str(stores / "clouds"),
                       detections_dir=str(stores / "detections"), masks_gt=str(stores / "masks_gt.zarr"),
                       disparity_dir="disp")  # fmt: skip
