@@ -666,6 +666,7 @@ stages:
       - pipeline/detector/ops.py
       - pipeline/detector/proposals.py
       - pipeline/detector/roi.py
+      - pipeline/detector/run.py
       - pipeline/detector/targets.py
       - pipeline/geometry/__init__.py
       - pipeline/geometry/boxes.py
@@ -725,6 +726,7 @@ stages:
         - pipeline/detector/ops.py
         - pipeline/detector/proposals.py
         - pipeline/detector/roi.py
+        - pipeline/detector/run.py
         - pipeline/detector/targets.py
         - pipeline/geometry/__init__.py
         - pipeline/geometry/boxes.py

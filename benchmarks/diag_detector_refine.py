@@ -37,11 +37,11 @@ from pipeline.detector.config import DetectorConfig
 from pipeline.detector.data import CloudSet, EmptyScopeError, prepare_input
 from pipeline.detector.model import load_detector, point_extras, pool_rois, rpn_proposals
 from pipeline.detector.roi import from_canonical_boxes
+from pipeline.detector.run import STREAM_DETECT
 from pipeline.geometry.boxes import wrap_angle
 from pipeline.geometry.iou import box3d_overlap
 from pipeline.train.seeding import derive_seed
 from stages.config import PathsConfig, load_section, read_class_group, read_params, read_seed
-from stages.detect import STREAM_DETECT
 from stages.detector_common import clouds_path
 
 BOX_FIELDS = ("h", "w", "l", "x", "y", "z", "ry")

@@ -19,14 +19,13 @@ stores (``<group>.records.json``); the merge sums them, so the numbers do not de
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
 from pipeline.clouds.build import CloudsConfig, build_cloud_records, merge_records, summarize_records
 from pipeline.jsonio import to_jsonable, write_json
 from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames
-from pipeline.store import CLOUDS, DISPARITY, FRAMES, MASKS, StoreReader, replace_dir
+from pipeline.store import CLOUDS, DISPARITY, FRAMES, MASKS, StoreReader, staged_dir
 from stages.config import (
     MasksConfig,
     PathsConfig,
@@ -70,53 +69,47 @@ def run_shard(params: dict[str, Any], shard: int) -> None:
     fanout.check(shard)
     frames = StoreReader(paths.frames, FRAMES)
     width = frames.split([s for s in ("train", "val", "test") if s in frames.splits][0]).map_shape[1]
-    out_dir = shard_dir(paths.clouds_dir, shard)
-    staging = out_dir.with_name(f".{out_dir.name}.tmp")  # every group's store, swapped in whole at the end
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    for group, classes in groups.items():
-        splits = group_splits(paths, masks, cfg, group)
-        disparity = Path(paths.disparity_dir) / f"{group}.zarr"
-        records = build_cloud_records(paths.frames, masks.store, staging / f"{group}.zarr", classes, cfg,
-                                      disparity=disparity if cfg.source == "stereo" else None, splits=splits,
-                                      seed=read_seed(params),
-                                      height_scale=width / KITTI_IMAGE_WIDTH, workers=profile.workers,
-                                      shard_bytes=profile.shard_mb * 2**20,
-                                      attrs={"group": group, "masks_name": masks.name, "oracle": masks.oracle},
-                                      frame_ranges=shard_frames({s: frames.split_ids[s] for s in splits}, shard,
-                                                                fanout.count))  # fmt: skip
-        write_json(staging / f"{group}.records.json", {"shard": shard, "of": fanout.count, "splits": records})
-    replace_dir(staging, out_dir)  # a failed or killed run leaves the previous shard (or none)
+    # every group's store, built beside the shard folder and swapped in whole: a failed or killed run
+    # leaves the previous shard (or none)
+    with staged_dir(shard_dir(paths.clouds_dir, shard)) as staging:
+        for group, classes in groups.items():
+            splits = group_splits(paths, masks, cfg, group)
+            disparity = Path(paths.disparity_dir) / f"{group}.zarr"
+            records = build_cloud_records(paths.frames, masks.store, staging / f"{group}.zarr", classes, cfg,
+                                          disparity=disparity if cfg.source == "stereo" else None, splits=splits,
+                                          seed=read_seed(params),
+                                          height_scale=width / KITTI_IMAGE_WIDTH, workers=profile.workers,
+                                          shard_bytes=profile.shard_mb * 2**20,
+                                          attrs={"group": group, "masks_name": masks.name, "oracle": masks.oracle},
+                                          frame_ranges=shard_frames({s: frames.split_ids[s] for s in splits}, shard,
+                                                                    fanout.count))  # fmt: skip
+            write_json(staging / f"{group}.records.json", {"shard": shard, "of": fanout.count, "splits": records})
 
 
 def merge(params: dict[str, Any]) -> None:
     """Stage clouds: merge the shards into ``paths.clouds_dir``; the val measurements -> clouds.json."""
     paths, profile, masks, cfg, fanout, groups = _setup(params)
     frames = StoreReader(paths.frames, FRAMES)
-    out_dir = Path(paths.clouds_dir)
-    staging = out_dir.with_name(f".{out_dir.name}.tmp")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
     results: dict[str, Any] = {}
-    for group, classes in groups.items():
-        splits = group_splits(paths, masks, cfg, group)
-        parts = [shard_dir(paths.clouds_dir, k) for k in fanout.shards]
-        merge_stores([p / f"{group}.zarr" for p in parts], staging / f"{group}.zarr", CLOUDS, producer="clouds",
-                     expected={s: frames.split_ids[s] for s in splits},
-                     shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
-        records = []
-        for p in parts:
-            rec = json.loads((p / f"{group}.records.json").read_text())
-            if rec.get("of") != fanout.count:
-                raise ValueError(f"{p / (group + '.records.json')}: written for {rec.get('of')} shards, fanout.shards "
-                                 f"has {fanout.count}; re-run the clouds_shard stages")  # fmt: skip
-            records.append(rec["splits"])
-        summary = summarize_records(merge_records(records))
-        val = summary.get("val", {})
-        results[group] = {"classes": classes, **val.get("measurements", {}),
-                          "val": {k: v for k, v in val.items() if k != "measurements"},
-                          "splits": {s: {k: v for k, v in r.items() if k != "measurements"} for s, r in summary.items()}}  # fmt: skip
-    replace_dir(staging, out_dir)  # a failed or killed run leaves the previous clouds (or none)
+    with staged_dir(paths.clouds_dir) as staging:  # a failed or killed run leaves the previous clouds (or none)
+        for group, classes in groups.items():
+            splits = group_splits(paths, masks, cfg, group)
+            parts = [shard_dir(paths.clouds_dir, k) for k in fanout.shards]
+            merge_stores([p / f"{group}.zarr" for p in parts], staging / f"{group}.zarr", CLOUDS, producer="clouds",
+                         expected={s: frames.split_ids[s] for s in splits},
+                         shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
+            records = []
+            for p in parts:
+                rec = json.loads((p / f"{group}.records.json").read_text())
+                if rec.get("of") != fanout.count:
+                    raise ValueError(f"{p / (group + '.records.json')}: written for {rec.get('of')} shards, fanout.shards "
+                                     f"has {fanout.count}; re-run the clouds_shard stages")  # fmt: skip
+                records.append(rec["splits"])
+            summary = summarize_records(merge_records(records))
+            val = summary.get("val", {})
+            results[group] = {"classes": classes, **val.get("measurements", {}),
+                              "val": {k: v for k, v in val.items() if k != "measurements"},
+                              "splits": {s: {k: v for k, v in r.items() if k != "measurements"} for s, r in summary.items()}}  # fmt: skip
     first = profile.stereo_groups[0]
     write_json(Path(paths.metrics_dir) / "clouds.json",
                {**results[first], "group": first, "groups": results, "source": cfg.source,

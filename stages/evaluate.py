@@ -19,7 +19,6 @@ run leaves the previous outputs (or none).
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +27,7 @@ import numpy as np
 from pipeline.eval.kitti import DIFFICULTIES, MIN_HEIGHT, evaluate, format_summary
 from pipeline.jsonio import write_json
 from pipeline.kitti.labels import Labels, columns_to_labels, write_labels
-from pipeline.store import DETECTIONS, FRAMES, StoreReader, replace_dir
+from pipeline.store import DETECTIONS, FRAMES, StoreReader, staged_dir
 from stages.config import (
     DataConfig,
     PathsConfig,
@@ -82,53 +81,45 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
     frames = StoreReader(paths.frames, FRAMES)
     stores = {g: StoreReader(Path(paths.detections_dir) / f"{g}.zarr", DETECTIONS) for g in groups}
     splits = [s for s in stores[groups[0]].splits]
-    out_dir = Path(paths.detection_results)
-    staging = out_dir.with_name(f".{out_dir.name}.tmp")  # the result files, swapped in whole at the end
-    shutil.rmtree(staging, ignore_errors=True)
-    seconds: dict[str, float] = {}
-    result: dict[str, Any] = {}
-    for split in splits:
-        readers = {g: stores[g].split(split) for g in groups}
-        ids = readers[groups[0]].frame_ids
-        for g, r in readers.items():
-            if r.frame_ids != ids:
-                raise ValueError(f"detections of groups {groups[0]} and {g} list different {split} frames")
-            seconds[f"{g}_{split}"] = float(np.mean(r.all_frames("seconds"))) if len(ids) else 0.0
-        (staging / split).mkdir(parents=True, exist_ok=True)
-        dets = []
-        for i, fid in enumerate(ids):
-            merged = _concat([_labels_of(readers[g], i, list(stores[g].attrs["classes"])) for g in groups])  # type: ignore[arg-type]
-            write_labels(staging / split / f"{fid}.txt", merged)
-            dets.append(merged)
-        if split != "val":
-            continue
-        fsplit = frames.split("val")
-        if fsplit.frame_ids != ids:
-            raise ValueError(f"{paths.frames}: val frames differ from the detections' val frames")
-        gt = [columns_to_labels(fsplit.ragged("labels", i, "values"), fsplit.ragged("labels", i, "type"))
-              for i in range(len(ids))]  # fmt: skip
-        result = evaluate(gt, dets, classes=eval_classes, frame_ids=ids, curves=True, min_height=min_height)
-    if not result:
-        raise ValueError(f"{paths.detections_dir}: no val split to evaluate")
-    note = (f"2D minimum heights {min_height} px: the devkit's {list(MIN_HEIGHT)} scaled by data.synth.scale={scale}"
-            if scale != 1.0 else f"2D minimum heights {list(MIN_HEIGHT)} px (the devkit's)")  # fmt: skip
-    curves = result.pop("curves")
-    # where the detector loses its objects: val GT recall by the RPN's proposals and by the detections
-    recall = {g: stores[g].attrs.get("summary", {}).get("val", {}).get("recall") for g in groups}
-    metrics = {"classes": eval_classes, "groups": groups, "height_rule": note, "recall_val": recall,
-               "headline": {c: {f"{m}_{r}_{s}_moderate": result["ap"][c][s][m][r]["moderate"]
-                                for m in ("bev", "3d") for r in ("R11", "R40") for s in ("strict", "loose")}
-                            for c in eval_classes},
-               **result}  # fmt: skip
-    plots = Path(paths.plots_dir) / "detection"
-    plots_tmp = plots.with_name(f".{plots.name}.tmp")
-    shutil.rmtree(plots_tmp, ignore_errors=True)
-    plots_tmp.mkdir(parents=True)
-    for c in eval_classes:
-        (plots_tmp / f"pr_{c}.json").write_text(json.dumps(pr_rows(curves, c), indent=0) + "\n")
-    # every output complete: move them into place (each a rename)
-    replace_dir(staging, out_dir)
-    replace_dir(plots_tmp, plots)
+    # the result files and the curves, each built beside its folder and swapped in once both are complete
+    with staged_dir(paths.detection_results) as staging, staged_dir(Path(paths.plots_dir) / "detection") as plots_tmp:
+        seconds: dict[str, float] = {}
+        result: dict[str, Any] = {}
+        for split in splits:
+            readers = {g: stores[g].split(split) for g in groups}
+            ids = readers[groups[0]].frame_ids
+            for g, r in readers.items():
+                if r.frame_ids != ids:
+                    raise ValueError(f"detections of groups {groups[0]} and {g} list different {split} frames")
+                seconds[f"{g}_{split}"] = float(np.mean(r.all_frames("seconds"))) if len(ids) else 0.0
+            (staging / split).mkdir(parents=True, exist_ok=True)
+            dets = []
+            for i, fid in enumerate(ids):
+                merged = _concat([_labels_of(readers[g], i, list(stores[g].attrs["classes"])) for g in groups])  # type: ignore[arg-type]
+                write_labels(staging / split / f"{fid}.txt", merged)
+                dets.append(merged)
+            if split != "val":
+                continue
+            fsplit = frames.split("val")
+            if fsplit.frame_ids != ids:
+                raise ValueError(f"{paths.frames}: val frames differ from the detections' val frames")
+            gt = [columns_to_labels(fsplit.ragged("labels", i, "values"), fsplit.ragged("labels", i, "type"))
+                  for i in range(len(ids))]  # fmt: skip
+            result = evaluate(gt, dets, classes=eval_classes, frame_ids=ids, curves=True, min_height=min_height)
+        if not result:
+            raise ValueError(f"{paths.detections_dir}: no val split to evaluate")
+        note = (f"2D minimum heights {min_height} px: the devkit's {list(MIN_HEIGHT)} scaled by data.synth.scale={scale}"
+                if scale != 1.0 else f"2D minimum heights {list(MIN_HEIGHT)} px (the devkit's)")  # fmt: skip
+        curves = result.pop("curves")
+        # where the detector loses its objects: val GT recall by the RPN's proposals and by the detections
+        recall = {g: stores[g].attrs.get("summary", {}).get("val", {}).get("recall") for g in groups}
+        metrics = {"classes": eval_classes, "groups": groups, "height_rule": note, "recall_val": recall,
+                   "headline": {c: {f"{m}_{r}_{s}_moderate": result["ap"][c][s][m][r]["moderate"]
+                                    for m in ("bev", "3d") for r in ("R11", "R40") for s in ("strict", "loose")}
+                                for c in eval_classes},
+                   **result}  # fmt: skip
+        for c in eval_classes:
+            (plots_tmp / f"pr_{c}.json").write_text(json.dumps(pr_rows(curves, c), indent=0) + "\n")
     write_json(Path(paths.metrics_dir) / "detection.json", metrics)  # last, in one rename
     print(f"evaluate: {result['n_frames']} val frames; {note}")
     # wall-clock timings stay out of the committed metrics (they differ on every run)

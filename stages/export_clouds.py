@@ -11,11 +11,10 @@ and swapped in whole at the end, so a failed or killed run leaves the previous e
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 from pipeline.kitti.export import export_clouds
-from pipeline.store import replace_dir
+from pipeline.store import staged_dir
 from stages.config import (
     DataConfig,
     ExportCloudsConfig,
@@ -34,15 +33,12 @@ def main(argv: list[str] | None = None) -> None:
     profile = load_section(params, "profile", ProfileConfig)
     data = load_section(params, "data", DataConfig)
     cfg = load_section(params, "export_clouds", ExportCloudsConfig)
-    out = Path(paths.export_dir)
-    staging = out.with_name(f".{out.name}.tmp")  # every group's folder, swapped in whole at the end
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
     summary = {}
-    for group in profile.stereo_groups:
-        summary[group] = export_clouds(Path(paths.clouds_dir) / f"{group}.zarr", paths.frames, data.root,
-                                       staging / group, files=cfg.files)  # fmt: skip
-    replace_dir(staging, out)  # a failed or killed run leaves the previous export (or none)
+    # every group's folder, swapped in whole at the end: a failed or killed run leaves the previous export (or none)
+    with staged_dir(paths.export_dir) as staging:
+        for group in profile.stereo_groups:
+            summary[group] = export_clouds(Path(paths.clouds_dir) / f"{group}.zarr", paths.frames, data.root,
+                                           staging / group, files=cfg.files)  # fmt: skip
     print(json.dumps(summary, indent=2))
 
 

@@ -258,3 +258,25 @@ def test_two_class_group_losses_and_detection() -> None:
     assert torch.isfinite(torch.as_tensor(out["total"]).detach())
     res = detect_batch(model.eval().rpn, model.rcnn, batch["points"], batch["raw"], configs.detect(score_threshold=0.0))
     assert set(res[0]["cls"].tolist()) <= {0, 1}
+
+
+def test_an_empty_scope_is_its_own_error_type_and_crosses_a_process_boundary() -> None:
+    """Detection counts a frame without points in the area scope by the error's type, not its text."""
+    import pickle
+
+    from pipeline.detector.data import DetectorInputError, EmptyScopeError, prepare_input
+    from pipeline.detector.model import PointRCNN
+    from pipeline.detector.run import detect_points
+
+    outside = np.array([[0.0, 0.0, -5.0, 0.5], [50.0, 1.0, 10.0, 0.5]], np.float32)  # behind / beside the scope
+    with pytest.raises(EmptyScopeError, match="no point inside"):
+        prepare_input(outside, 64, True, np.random.default_rng(0))
+    err = pickle.loads(pickle.dumps(EmptyScopeError("frame 000001: no point inside")))
+    assert type(err) is EmptyScopeError and str(err) == "frame 000001: no point inside"
+    assert isinstance(err, DetectorInputError) and isinstance(err, ValueError)
+    model = PointRCNN(configs.net(num_points=64, width=0.125, sa_npoints=(32, 16, 8, 4), roi_points=16,
+                                  rcnn_npoints=(8, 4), rcnn_nsample=8)).eval()  # fmt: skip
+    assert detect_points(model, outside, configs.detect(), 40.0, np.random.default_rng(0)) is None
+    with pytest.raises(IndexError):  # any other error (here: a cloud without its 4th channel) still propagates
+        detect_points(model, np.zeros((5, 3), np.float32) + [0.0, 1.0, 10.0], configs.detect(), 40.0,
+                      np.random.default_rng(0))
