@@ -42,7 +42,6 @@ from pipeline.geometry.boxes import wrap_angle
 from pipeline.geometry.iou import box3d_overlap
 from pipeline.train.seeding import derive_seed
 from stages.config import PathsConfig, load_section, read_class_group, read_params, read_seed
-from stages.detector_common import clouds_path
 
 BOX_FIELDS = ("h", "w", "l", "x", "y", "z", "ry")
 
@@ -129,7 +128,7 @@ def main() -> None:
     det = load_section(params, "detector", DetectorConfig)
     classes = tuple(read_class_group(params, args.group))
     model, _ = load_detector(Path(paths.detector_models) / f"{args.group}.pt")
-    data = CloudSet(clouds_path(paths.clouds_dir, args.group), paths.frames, args.split, classes, train=False)
+    data = CloudSet(Path(paths.clouds_dir) / f"{args.group}.zarr", paths.frames, args.split, classes, train=False)
     t0 = time.perf_counter()
     rows = roi_rows(model, data, list(range(min(args.frames, len(data)))), det, read_seed(params))
     print(f"{args.group} / {args.split}, {min(args.frames, len(data))} frames ({time.perf_counter() - t0:.0f} s):")

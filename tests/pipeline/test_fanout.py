@@ -139,7 +139,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
     # An untrained detector proposes nothing; a stand-in that puts one box at the centroid of the
     # sampled input points (seeded per frame index) carries real boxes through shards and merge.
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(importlib.import_module("stages.detect"), "detect_batch", _centroid_detector)
+        mp.setattr(importlib.import_module("pipeline.detector.run"), "detect_batch", _centroid_detector)
         # three shards as three separate stage runs, then the merge (as dvc repro runs them)
         for k in range(3):
             _run("stages.detect", p3, "--group", "car", "--shard", str(k))
