@@ -17,7 +17,7 @@ stages:
   synthesize:
     cmd: python -m stages.synthesize
     deps: [
-      pipeline/__init__.py, pipeline/progress.py, pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/progress.py, pipeline/store.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py,
       pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/images.py,
@@ -33,7 +33,7 @@ stages:
   ingest:
     cmd: python -m stages.ingest
     deps: ["${data.root}",
-      pipeline/__init__.py, pipeline/parallel.py, pipeline/progress.py, pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/parallel.py, pipeline/progress.py, pipeline/store.py,
       pipeline/geometry/__init__.py, pipeline/geometry/calibration.py, pipeline/geometry/frames.py,
       pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/frame.py,
       pipeline/kitti/images.py, pipeline/kitti/ingest.py, pipeline/kitti/labels.py, pipeline/kitti/layout.py,
@@ -49,8 +49,8 @@ stages:
   depth_gt:
     cmd: python -m stages.depth_gt
     deps: ["${paths.frames}",
-      pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/progress.py,
-      pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py,
+      pipeline/progress.py, pipeline/store.py,
       pipeline/depth/__init__.py, pipeline/depth/completion.py, pipeline/depth/disparity.py,
       pipeline/depth/ground_truth.py, pipeline/depth/ip_basic.py, pipeline/depth/kernels.py,
       pipeline/depth/projection.py,
@@ -69,8 +69,8 @@ stages:
   mask_gt:
     cmd: python -m stages.mask_gt
     deps: ["${paths.frames}", "${paths.depth_gt}",
-      pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/progress.py,
-      pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py,
+      pipeline/progress.py, pipeline/store.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py,
       pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
@@ -91,7 +91,8 @@ stages:
     do:
       cmd: python -m stages.train_stereo --group ${item}
       deps: ["${paths.frames}", "${paths.depth_gt}", "${paths.masks_gt}",
-        pipeline/__init__.py, pipeline/framewise.py, pipeline/parallel.py, pipeline/progress.py, pipeline/store.py,
+        pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/parallel.py, pipeline/progress.py,
+        pipeline/store.py,
         pipeline/eval/__init__.py, pipeline/eval/depth.py, pipeline/eval/stereo.py,
         pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
         pipeline/geometry/frames.py,
@@ -129,8 +130,8 @@ stages:
     do:
       cmd: python -m stages.infer_stereo --shard ${item}
       deps: ["${paths.frames}", "${masks.store}", "${paths.stereo_models}",
-        pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/progress.py,
-        pipeline/shards.py, pipeline/store.py,
+        pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py,
+        pipeline/progress.py, pipeline/shards.py, pipeline/store.py,
         pipeline/eval/__init__.py, pipeline/eval/depth.py, pipeline/eval/stereo.py, pipeline/eval/stereo_baselines.py,
         pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
         pipeline/geometry/frames.py,
@@ -159,8 +160,8 @@ stages:
     cmd: python -m stages.infer_stereo --merge
     deps: ["${paths.frames}", "${paths.depth_gt}", "${paths.masks_gt}", "${masks.store}",
       "${paths.disparity_dir}_shards",
-      pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/progress.py,
-      pipeline/shards.py, pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py,
+      pipeline/progress.py, pipeline/shards.py, pipeline/store.py,
       pipeline/eval/__init__.py, pipeline/eval/depth.py, pipeline/eval/stereo.py, pipeline/eval/stereo_baselines.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py,
@@ -196,7 +197,7 @@ stages:
   train_seg:
     cmd: python -m stages.train_seg
     deps: ["${paths.frames}", "${paths.masks_gt}",
-      pipeline/__init__.py, pipeline/progress.py, pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/progress.py, pipeline/store.py,
       pipeline/masks/__init__.py, pipeline/masks/segment.py, pipeline/masks/segnet.py,
       pipeline/synth/__init__.py, pipeline/synth/config.py,
       pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py, pipeline/train/distributed.py,
@@ -220,7 +221,7 @@ stages:
     do:
       cmd: python -m stages.segment
       deps: ["${paths.frames}", "${paths.masks_gt}", "${paths.seg_model}",
-        pipeline/__init__.py, pipeline/jsonio.py, pipeline/progress.py, pipeline/store.py,
+        pipeline/__init__.py, pipeline/classes.py, pipeline/jsonio.py, pipeline/progress.py, pipeline/store.py,
         pipeline/masks/__init__.py, pipeline/masks/segment.py, pipeline/masks/segnet.py,
         pipeline/synth/__init__.py, pipeline/synth/config.py,
         pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
@@ -244,7 +245,8 @@ stages:
     do:
       cmd: python -m stages.masks_external
       deps: ["${masks.external_dir}", "${paths.frames}",
-        pipeline/__init__.py, pipeline/framewise.py, pipeline/parallel.py, pipeline/progress.py, pipeline/store.py,
+        pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/parallel.py, pipeline/progress.py,
+        pipeline/store.py,
         pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/images.py, pipeline/kitti/labels.py,
         pipeline/masks/__init__.py, pipeline/masks/external.py,
         pipeline/synth/__init__.py, pipeline/synth/config.py,
@@ -265,10 +267,9 @@ stages:
     do:
       cmd: python -m stages.clouds --shard ${item}
       deps: ["${paths.frames}", "${masks.store}", "${paths.disparity_dir}",
-        pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/progress.py,
-        pipeline/shards.py, pipeline/store.py,
+        pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py,
+        pipeline/progress.py, pipeline/shards.py, pipeline/store.py,
         pipeline/clouds/__init__.py, pipeline/clouds/build.py, pipeline/clouds/kernels.py, pipeline/clouds/metrics.py,
-        pipeline/detector/__init__.py, pipeline/detector/config.py,
         pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py,
         pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
         pipeline/geometry/frames.py, pipeline/geometry/iou.py, pipeline/geometry/planes.py,
@@ -291,10 +292,9 @@ stages:
   clouds:
     cmd: python -m stages.clouds --merge
     deps: ["${paths.frames}", "${masks.store}", "${paths.disparity_dir}", "${paths.clouds_dir}_shards",
-      pipeline/__init__.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py, pipeline/progress.py,
-      pipeline/shards.py, pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py,
+      pipeline/progress.py, pipeline/shards.py, pipeline/store.py,
       pipeline/clouds/__init__.py, pipeline/clouds/build.py, pipeline/clouds/kernels.py, pipeline/clouds/metrics.py,
-      pipeline/detector/__init__.py, pipeline/detector/config.py,
       pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py, pipeline/geometry/iou.py, pipeline/geometry/planes.py,
@@ -318,7 +318,7 @@ stages:
   export_clouds:
     cmd: python -m stages.export_clouds
     deps: ["${paths.clouds_dir}", "${paths.frames}", "${data.root}",
-      pipeline/__init__.py, pipeline/progress.py, pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/progress.py, pipeline/store.py,
       pipeline/geometry/__init__.py, pipeline/geometry/calibration.py, pipeline/geometry/frames.py,
       pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/export.py,
       pipeline/kitti/layout.py, pipeline/kitti/planes.py, pipeline/kitti/velodyne.py,
@@ -335,7 +335,7 @@ stages:
     do:
       cmd: python -m stages.train_detector --group ${item}
       deps: ["${paths.clouds_dir}/${item}.zarr", "${paths.frames}",
-        pipeline/__init__.py, pipeline/progress.py, pipeline/store.py,
+        pipeline/__init__.py, pipeline/classes.py, pipeline/progress.py, pipeline/store.py,
         pipeline/detector/__init__.py, pipeline/detector/coder.py, pipeline/detector/config.py,
         pipeline/detector/data.py, pipeline/detector/losses.py, pipeline/detector/model.py,
         pipeline/detector/network.py, pipeline/detector/ops.py, pipeline/detector/proposals.py,
@@ -372,11 +372,12 @@ stages:
       shard: ${fanout.shards}
     cmd: python -m stages.detect --group ${item.group} --shard ${item.shard}
     deps: ["${paths.clouds_dir}/${item.group}.zarr", "${paths.frames}", "${paths.detector_models}/${item.group}.pt",
-      pipeline/__init__.py, pipeline/jsonio.py, pipeline/progress.py, pipeline/shards.py, pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/jsonio.py, pipeline/progress.py, pipeline/shards.py,
+      pipeline/store.py,
       pipeline/detector/__init__.py, pipeline/detector/coder.py, pipeline/detector/config.py,
       pipeline/detector/data.py, pipeline/detector/diagnostics.py, pipeline/detector/losses.py,
       pipeline/detector/model.py, pipeline/detector/network.py, pipeline/detector/ops.py,
-      pipeline/detector/proposals.py, pipeline/detector/roi.py, pipeline/detector/targets.py,
+      pipeline/detector/proposals.py, pipeline/detector/roi.py, pipeline/detector/run.py, pipeline/detector/targets.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py, pipeline/geometry/iou.py,
       pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
@@ -401,11 +402,13 @@ stages:
     do:
       cmd: python -m stages.detect --group ${item} --merge
       deps: ["${paths.clouds_dir}/${item}.zarr", "${paths.detections_dir}_shards/${item}",
-        pipeline/__init__.py, pipeline/jsonio.py, pipeline/progress.py, pipeline/shards.py, pipeline/store.py,
+        pipeline/__init__.py, pipeline/classes.py, pipeline/jsonio.py, pipeline/progress.py, pipeline/shards.py,
+        pipeline/store.py,
         pipeline/detector/__init__.py, pipeline/detector/coder.py, pipeline/detector/config.py,
         pipeline/detector/data.py, pipeline/detector/diagnostics.py, pipeline/detector/losses.py,
         pipeline/detector/model.py, pipeline/detector/network.py, pipeline/detector/ops.py,
-        pipeline/detector/proposals.py, pipeline/detector/roi.py, pipeline/detector/targets.py,
+        pipeline/detector/proposals.py, pipeline/detector/roi.py, pipeline/detector/run.py,
+        pipeline/detector/targets.py,
         pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
         pipeline/geometry/frames.py, pipeline/geometry/iou.py,
         pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
@@ -424,7 +427,7 @@ stages:
   evaluate:
     cmd: python -m stages.evaluate
     deps: ["${paths.frames}", "${paths.detections_dir}",
-      pipeline/__init__.py, pipeline/jsonio.py, pipeline/progress.py, pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/jsonio.py, pipeline/progress.py, pipeline/store.py,
       pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py, pipeline/geometry/iou.py,
@@ -450,7 +453,7 @@ stages:
   submission:
     cmd: python -m stages.submission
     deps: ["${paths.frames}", "${paths.detection_results}",
-      pipeline/__init__.py, pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/store.py,
       pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py, pipeline/kitti/submission.py,
       pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/config.py, stages/submission.py]
@@ -464,7 +467,7 @@ stages:
     cmd: python -m stages.report
     deps: ["${paths.metrics_dir}/stereo.json", "${paths.metrics_dir}/detection.json", "${paths.plots_dir}/stereo",
       "${paths.plots_dir}/detection", "${paths.frames}", "${paths.clouds_dir}", "${paths.detections_dir}",
-      pipeline/__init__.py, pipeline/store.py,
+      pipeline/__init__.py, pipeline/classes.py, pipeline/store.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py, pipeline/geometry/points.py,
       pipeline/report/__init__.py, pipeline/report/experiments.py, pipeline/report/figures.py,

@@ -19,39 +19,27 @@ stores (``<group>.records.json``); the merge sums them, so the numbers do not de
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
-from pipeline.clouds.build import CloudParams, build_cloud_records, merge_records, summarize_records
+from pipeline.clouds.build import CloudsConfig, build_cloud_records, merge_records, summarize_records
 from pipeline.jsonio import write_json
 from pipeline.progress import summary_line
 from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames
-from pipeline.store import CLOUDS, DISPARITY, FRAMES, MASKS, StoreReader, replace_dir
+from pipeline.store import CLOUDS, DISPARITY, FRAMES, MASKS, StoreReader, staged_dir
 from stages.config import (
-    CloudsConfig,
     MasksConfig,
-    ParamsError,
     PathsConfig,
     ProfileConfig,
     load_section,
+    read_class_group,
     read_params,
+    read_seed,
     stage_parser,
 )
 from stages.fanout import add_fanout_arguments, run_fanout
 
 KITTI_IMAGE_WIDTH = 1242  # px; the moderate-box height rule scales with the image width (0.5 synthetic)
-
-
-def cloud_params(cfg: CloudsConfig) -> CloudParams:
-    return CloudParams(
-        min_disparity=cfg.min_disparity, max_depth=cfg.max_depth, x_range=(cfg.x_range[0], cfg.x_range[1]),
-        y_range=(cfg.y_range[0], cfg.y_range[1]), z_range=(cfg.z_range[0], cfg.z_range[1]),
-        ground_tau=cfg.ground_tau, camera_height=cfg.camera_height, region=cfg.region,
-        horizon_margin_px=cfg.horizon_margin_px, prior_band=cfg.prior_band, fit_max_depth=cfg.fit_max_depth,
-        max_fit_points=cfg.max_fit_points, ransac_threshold=cfg.ransac_threshold,
-        ransac_iterations=cfg.ransac_iterations, min_inliers=cfg.min_inliers, max_tilt_deg=cfg.max_tilt_deg,
-    )  # fmt: skip
 
 
 def _setup(params: dict[str, Any]) -> tuple[PathsConfig, ProfileConfig, MasksConfig, CloudsConfig, FanoutConfig,
@@ -61,15 +49,9 @@ def _setup(params: dict[str, Any]) -> tuple[PathsConfig, ProfileConfig, MasksCon
     masks = load_section(params, "masks", MasksConfig)
     cfg = load_section(params, "clouds", CloudsConfig)
     fanout = load_section(params, "fanout", FanoutConfig)
-    if cfg.source not in ("stereo", "lidar"):
-        raise ParamsError(f"params key 'clouds.source' must be stereo or lidar, got {cfg.source!r}")
     if not Path(masks.store).exists():
         raise FileNotFoundError(f"masks={masks.name}: test-time mask store {masks.store} does not exist")
-    groups = {}
-    for group in profile.stereo_groups:
-        if group not in params["class_groups"]:
-            raise ParamsError(f"class group {group!r} is not in params class_groups {sorted(params['class_groups'])}")
-        groups[group] = list(params["class_groups"][group])
+    groups = {group: read_class_group(params, group) for group in profile.stereo_groups}
     return paths, profile, masks, cfg, fanout, groups
 
 
@@ -86,56 +68,49 @@ def run_shard(params: dict[str, Any], shard: int) -> None:
     """Stage clouds_shard@``shard``: every group's clouds of the shard's frames, with their records."""
     paths, profile, masks, cfg, fanout, groups = _setup(params)
     fanout.check(shard)
-    cp = cloud_params(cfg)
     frames = StoreReader(paths.frames, FRAMES)
     width = frames.split([s for s in ("train", "val", "test") if s in frames.splits][0]).map_shape[1]
-    out_dir = shard_dir(paths.clouds_dir, shard)
-    staging = out_dir.with_name(f".{out_dir.name}.tmp")  # every group's store, swapped in whole at the end
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    for group, classes in groups.items():
-        splits = group_splits(paths, masks, cfg, group)
-        disparity = Path(paths.disparity_dir) / f"{group}.zarr"
-        records = build_cloud_records(paths.frames, masks.store, staging / f"{group}.zarr", classes, cp,
-                                      source=cfg.source, disparity=disparity if cfg.source == "stereo" else None,
-                                      lidar_channel=cfg.lidar_channel, splits=splits, seed=int(params["seed"]),
-                                      height_scale=width / KITTI_IMAGE_WIDTH, workers=profile.workers,
-                                      shard_bytes=profile.shard_mb * 2**20,
-                                      attrs={"group": group, "masks_name": masks.name, "oracle": masks.oracle},
-                                      frame_ranges=shard_frames({s: frames.split_ids[s] for s in splits}, shard,
-                                                                fanout.count))  # fmt: skip
-        write_json(staging / f"{group}.records.json", {"shard": shard, "of": fanout.count, "splits": records})
-    replace_dir(staging, out_dir)  # a failed or killed run leaves the previous shard (or none)
+    # every group's store, built beside the shard folder and swapped in whole: a failed or killed run
+    # leaves the previous shard (or none)
+    with staged_dir(shard_dir(paths.clouds_dir, shard)) as staging:
+        for group, classes in groups.items():
+            splits = group_splits(paths, masks, cfg, group)
+            disparity = Path(paths.disparity_dir) / f"{group}.zarr"
+            records = build_cloud_records(paths.frames, masks.store, staging / f"{group}.zarr", classes, cfg,
+                                          disparity=disparity if cfg.source == "stereo" else None, splits=splits,
+                                          seed=read_seed(params),
+                                          height_scale=width / KITTI_IMAGE_WIDTH, workers=profile.workers,
+                                          shard_bytes=profile.shard_mb * 2**20,
+                                          attrs={"group": group, "masks_name": masks.name, "oracle": masks.oracle},
+                                          frame_ranges=shard_frames({s: frames.split_ids[s] for s in splits}, shard,
+                                                                    fanout.count))  # fmt: skip
+            write_json(staging / f"{group}.records.json", {"shard": shard, "of": fanout.count, "splits": records})
 
 
 def merge(params: dict[str, Any]) -> None:
     """Stage clouds: merge the shards into ``paths.clouds_dir``; the val measurements -> clouds.json."""
     paths, profile, masks, cfg, fanout, groups = _setup(params)
     frames = StoreReader(paths.frames, FRAMES)
-    out_dir = Path(paths.clouds_dir)
-    staging = out_dir.with_name(f".{out_dir.name}.tmp")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
     results: dict[str, Any] = {}
-    for group, classes in groups.items():
-        splits = group_splits(paths, masks, cfg, group)
-        parts = [shard_dir(paths.clouds_dir, k) for k in fanout.shards]
-        merge_stores([p / f"{group}.zarr" for p in parts], staging / f"{group}.zarr", CLOUDS, producer="clouds",
-                     expected={s: frames.split_ids[s] for s in splits},
-                     shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
-        records = []
-        for p in parts:
-            rec = json.loads((p / f"{group}.records.json").read_text())
-            if rec.get("of") != fanout.count:
-                raise ValueError(f"{p / (group + '.records.json')}: written for {rec.get('of')} shards, fanout.shards "
-                                 f"has {fanout.count}; re-run the clouds_shard stages")  # fmt: skip
-            records.append(rec["splits"])
-        summary = summarize_records(merge_records(records))
-        val = summary.get("val", {})
-        results[group] = {"classes": classes, **val.get("measurements", {}),
-                          "val": {k: v for k, v in val.items() if k != "measurements"},
-                          "splits": {s: {k: v for k, v in r.items() if k != "measurements"} for s, r in summary.items()}}  # fmt: skip
-    replace_dir(staging, out_dir)  # a failed or killed run leaves the previous clouds (or none)
+    with staged_dir(paths.clouds_dir) as staging:  # a failed or killed run leaves the previous clouds (or none)
+        for group, classes in groups.items():
+            splits = group_splits(paths, masks, cfg, group)
+            parts = [shard_dir(paths.clouds_dir, k) for k in fanout.shards]
+            merge_stores([p / f"{group}.zarr" for p in parts], staging / f"{group}.zarr", CLOUDS, producer="clouds",
+                         expected={s: frames.split_ids[s] for s in splits},
+                         shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
+            records = []
+            for p in parts:
+                rec = json.loads((p / f"{group}.records.json").read_text())
+                if rec.get("of") != fanout.count:
+                    raise ValueError(f"{p / (group + '.records.json')}: written for {rec.get('of')} shards, fanout.shards "
+                                     f"has {fanout.count}; re-run the clouds_shard stages")  # fmt: skip
+                records.append(rec["splits"])
+            summary = summarize_records(merge_records(records))
+            val = summary.get("val", {})
+            results[group] = {"classes": classes, **val.get("measurements", {}),
+                              "val": {k: v for k, v in val.items() if k != "measurements"},
+                              "splits": {s: {k: v for k, v in r.items() if k != "measurements"} for s, r in summary.items()}}  # fmt: skip
     first = profile.stereo_groups[0]
     write_json(Path(paths.metrics_dir) / "clouds.json",
                {**results[first], "group": first, "groups": results, "source": cfg.source,
