@@ -16,7 +16,7 @@ seed: 0
 # Fan-out of the per-frame stages by shard (pipeline/shards.py): [0, 1, ..., n-1] cuts every split into n
 # contiguous blocks; infer_stereo_shard@k, clouds_shard@k and detect_shard@<group>-k each do block k, and
 # infer_stereo, clouds and detect@<group> merge them. The merged outputs do not depend on n (tested).
-# dvc exp run -S 'fanout.shards=[0,1,2,3]'; run shard stages side by side: README, "Beyond one machine".
+# dvc exp run -S 'fanout.shards=[0,1,2,3]'; run shard stages side by side: docs/beyond-one-machine.md.
 fanout:
   shards: [0]
 

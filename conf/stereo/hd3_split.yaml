@@ -8,7 +8,7 @@ model:
   fuse_embeddings: false    # each split decoder keeps its own density-embedding chain
 # L = lambda_fg L_fg + (1 - lambda_fg) L_bg + alpha L_pc. The paper does not publish lambda_fg or alpha;
 # these are our choices. lambda_fg: null weights every valid pixel alike (the original HD3 loss).
-# alpha: 0.01 led 0 and 0.1 on car absRel, EPE and D1 at seeds 0 and 1 (README, "Ablation tables").
+# alpha: 0.01 led 0 and 0.1 on car absRel, EPE and D1 at seeds 0 and 1 (docs/experiments/ablation-rows.md).
 loss:
   lambda_fg: 0.7
   alpha: 0.01
