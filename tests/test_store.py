@@ -107,6 +107,7 @@ def test_failed_rewrite_keeps_previous_store(tmp_path: Path) -> None:
     assert len(StoreReader(path, FRAMES).split("train")) == 3
 
 
+@pytest.mark.integration
 def test_killed_writer_leaves_no_store(tmp_path: Path) -> None:
     path = tmp_path / "frames.zarr"
     script = textwrap.dedent(f"""

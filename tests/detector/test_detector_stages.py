@@ -18,6 +18,8 @@ from pipeline.train.errors import CheckpointError
 from stages import detect, evaluate, train_detector
 from stages.compose_params import compose
 
+# the integration tier; the module fixture is built once: its tests share one xdist worker (--dist loadgroup)
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("detector_stages")]
 ROOT = Path(__file__).resolve().parents[2]
 H, W = 375, 1242
 

@@ -25,6 +25,8 @@ from pipeline.train.checkpoint import read_archive
 from stages import depth_gt, ingest, mask_gt, synthesize
 from stages.compose_params import compose
 
+# the integration tier (tests/tiers.py)
+pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["profile=tiny", "data.synth.n_train=4", "data.synth.n_val=1", "data.synth.n_test=0", "data.splits=[train,val]",
         "data.synth.scale=0.25", "profile.seg.epochs=2", "profile.seg.checkpoint_every=1"]  # fmt: skip

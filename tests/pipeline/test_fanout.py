@@ -25,6 +25,9 @@ from stages.config import DetectorConfig, ParamsError, ProfileConfig, load_secti
 from stages.detector_common import channel_kind, net_config
 from tests.reliability.killing import fingerprint
 
+# the stage runs (`runs`, built once: its tests share one xdist worker under --dist loadgroup) are the
+# integration tier; the shard arithmetic is the fast one
+pytestmark = pytest.mark.xdist_group("fanout")
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["profile=tiny", "data.synth.n_train=3", "data.synth.n_val=2", "data.synth.n_test=0", "data.splits=[train,val]",
         "data.synth.scale=0.25", "detector.score_threshold=0.0"]  # fmt: skip
@@ -153,6 +156,7 @@ def _maps(path: Path, names: tuple[str, ...]) -> dict[str, list[np.ndarray]]:
             for s in store.splits for n in names}  # fmt: skip
 
 
+@pytest.mark.integration
 def test_three_shards_hold_every_frame_once(runs: dict[int, Path]) -> None:
     root = runs[3]
     frames = StoreReader(root / "frames.zarr", FRAMES)
@@ -166,6 +170,7 @@ def test_three_shards_hold_every_frame_once(runs: dict[int, Path]) -> None:
         == [1, 1, 0]  # fmt: skip
 
 
+@pytest.mark.integration
 def test_merged_disparity_and_stereo_metrics_do_not_depend_on_the_shards(runs: dict[int, Path]) -> None:
     a = _maps(runs[1] / "disparity" / "car.zarr", ("disparity", "confidence"))
     b = _maps(runs[3] / "disparity" / "car.zarr", ("disparity", "confidence"))
@@ -182,6 +187,7 @@ def test_merged_disparity_and_stereo_metrics_do_not_depend_on_the_shards(runs: d
     assert timing["shards"] == 3
 
 
+@pytest.mark.integration
 def test_merged_clouds_are_byte_identical(runs: dict[int, Path]) -> None:
     """Every chunk file the same bytes; the root attributes the same but for the masks store's path."""
     a, b = (fingerprint(r / "clouds") for r in (runs[1], runs[3]))
@@ -196,6 +202,7 @@ def test_merged_clouds_are_byte_identical(runs: dict[int, Path]) -> None:
     assert one["val"]["frames"] == 2
 
 
+@pytest.mark.integration
 def test_merged_detections_do_not_depend_on_the_shards(runs: dict[int, Path]) -> None:
     assert fingerprint(runs[1] / "detections" / "car_txt") == fingerprint(runs[3] / "detections" / "car_txt")
     stores = [StoreReader(r / "detections" / "car.zarr", DETECTIONS) for r in (runs[1], runs[3])]
@@ -215,6 +222,7 @@ def test_merged_detections_do_not_depend_on_the_shards(runs: dict[int, Path]) ->
     assert one["val"]["frames"] == 2 and one["val"]["recall"]["proposals"]["gt"] > 0
 
 
+@pytest.mark.integration
 def test_merge_refuses_shards_of_another_fanout(runs: dict[int, Path], tmp_path: Path) -> None:
     """Shards written for 3 but merged as 2 (or in the wrong order) are an error naming the shard store."""
     root = runs[3]
@@ -239,6 +247,7 @@ def test_merge_refuses_shards_of_another_fanout(runs: dict[int, Path], tmp_path:
     assert fingerprint(root / "disparity") == before
 
 
+@pytest.mark.integration
 def test_a_missing_shard_is_an_error_naming_it(runs: dict[int, Path], tmp_path: Path) -> None:
     root = tmp_path / "w"
     shutil.copytree(runs[3], root, symlinks=True)

@@ -16,6 +16,8 @@ import yaml
 from stages.compose_params import compose
 from tests.reliability.killing import fingerprint
 
+# the integration tier (tests/tiers.py)
+pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["profile=tiny", "data.synth.n_train=2", "data.synth.n_val=1", "data.synth.scale=0.25"]
 STAGES = ("synthesize", "ingest")

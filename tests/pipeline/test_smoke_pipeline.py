@@ -19,6 +19,8 @@ from stages.compose_params import compose
 from tests.stage_deps import import_closure, stage_modules
 from tests.stage_params import stages_reached
 
+# the integration tier; the module fixture is built once: its tests share one xdist worker (--dist loadgroup)
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("smoke")]
 ROOT = Path(__file__).resolve().parents[2]
 # The tiny stereo network (two training steps) predicts no valid disparity, so stereo clouds would be
 # empty and the detector would have nothing to train on: the smoke run's clouds come from the LiDAR

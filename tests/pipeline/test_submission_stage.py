@@ -17,6 +17,8 @@ from pipeline.store import FRAMES, StoreReader
 from stages import ingest, submission, synthesize
 from stages.compose_params import compose
 
+# the integration tier; the module fixture is built once: its tests share one xdist worker (--dist loadgroup)
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("submission")]
 ROOT = Path(__file__).resolve().parents[2]
 TINY_TEST = ["profile=tiny", "data.synth.n_train=1", "data.synth.n_val=1", "data.synth.n_test=2",
              "data.synth.scale=0.25", "data.splits=[train,val,test]"]  # fmt: skip

@@ -15,6 +15,8 @@ import pytest
 from pipeline.detector.model import load_detector
 from stages.compose_params import compose
 
+# the integration tier (tests/tiers.py)
+pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["profile=tiny", "data.synth.n_train=4", "data.synth.n_val=3", "data.synth.n_test=1", "data.synth.scale=0.25",
         "clouds.source=lidar", "profile.stereo_groups=[car,ped_cyc]"]  # fmt: skip

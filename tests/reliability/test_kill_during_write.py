@@ -27,6 +27,8 @@ from stages.config import DetectorConfig, ProfileConfig, load_section
 from stages.detector_common import channel_kind, net_config
 from tests.reliability.killing import STORE_WRITE, fingerprint, kill_mid_write, temporaries
 
+# the integration tier; the module fixture is built once: its tests share one xdist worker (--dist loadgroup)
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("kill")]
 ROOT = Path(__file__).resolve().parents[2]
 # train and val only, whatever the default splits are: the kill tests need no test split
 TINY = ["profile=tiny", "data.synth.n_train=2", "data.synth.n_val=1", "data.synth.n_test=0", "data.splits=[train,val]",

@@ -175,6 +175,7 @@ def test_write_report_tables_figures_and_skips(tmp_path: Path) -> None:
     assert "Skipped: no experiment has the metrics of table_ii" in (tmp_path / "bare" / "report.md").read_text()
 
 
+@pytest.mark.integration
 def test_report_stage_on_this_run_and_on_saved_experiments(tmp_path: Path) -> None:
     metrics = tmp_path / "metrics"
     metrics.mkdir()

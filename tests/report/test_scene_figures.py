@@ -205,6 +205,7 @@ def test_car_points_are_the_masked_pixels_back_projected(stores: Path) -> None:
         car_points(disparity[:10], car.astype(np.uint16), 1, calib)
 
 
+@pytest.mark.integration
 def test_report_stage_draws_the_bev_views_and_with_a_second_disparity_fig1(stores: Path, tmp_path: Path) -> None:
     from stages import report as report_stage
     from tests.report.test_report_tables import params
@@ -259,6 +260,7 @@ def _repo_with_disparity(stores: Path, tmp_path: Path) -> tuple[Path, str, str]:
     return repo, revs[0], revs[1]
 
 
+@pytest.mark.integration
 def test_fetch_disparity_reads_an_earlier_commits_store_from_the_dvc_cache(stores: Path, tmp_path: Path) -> None:
     from pipeline.store import StoreReader
     from stages.report import fetch_disparity
@@ -274,6 +276,7 @@ def test_fetch_disparity_reads_an_earlier_commits_store_from_the_dvc_cache(store
         fetch_disparity(single_rev, "nowhere", tmp_path / "none", repo=str(repo))
 
 
+@pytest.mark.integration
 def test_report_draws_fig1_beside_the_least_different_experiment_of_the_other_kind(
     stores: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -21,6 +21,8 @@ from stages.compose_params import compose
 from stages.config import StereoConfig, StereoTrainConfig, load_section
 from stages.train_stereo import net_config
 
+# the integration tier; the module fixture is built once: its tests share one xdist worker (--dist loadgroup)
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("stereo_stages")]
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["profile=tiny", "masks=labels", "data.synth.n_train=2", "data.synth.n_val=2", "data.synth.scale=0.25"]
 

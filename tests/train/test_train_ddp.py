@@ -25,6 +25,7 @@ def _free_port() -> int:
         return int(sock.getsockname()[1])
 
 
+@pytest.mark.integration
 def test_two_gloo_processes_match_one_process_with_the_full_batch(tmp_path: Path) -> None:
     common = ["--model", "linear", "--samples", "16", "--batch", "4", "--epochs", "3", "--ckpt-every", "5"]
     ddp = tmp_path / "ddp"

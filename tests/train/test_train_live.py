@@ -90,6 +90,7 @@ def test_fresh_open_clears_earlier_metrics(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "metrics.json").read_text())["new"] == {"metric": 2.0}
 
 
+@pytest.mark.integration
 def test_no_dvc_side_effects_in_a_git_repository(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # Plain dvclive would `dvc init` a Git repository without DVC and write a dvc.yaml.
     repo = tmp_path / "repo"

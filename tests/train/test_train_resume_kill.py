@@ -19,6 +19,9 @@ from train_toy_job import build_model, parse, run_job, train
 from pipeline.train import load_model
 from pipeline.train.checkpoint import read_archive
 
+# the integration tier (tests/tiers.py)
+pytestmark = pytest.mark.integration
+
 
 def _steps(tsv: Path) -> list[int]:
     with open(tsv, encoding="utf-8") as fobj:
