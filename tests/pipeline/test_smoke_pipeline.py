@@ -1,5 +1,9 @@
 """Whole-pipeline smoke run: real `dvc repro` of every stage on a tiny synthetic dataset, then the
-caching contract (nothing re-runs; a stereo override re-runs only stereo stages)."""
+caching contract (nothing re-runs; a stereo override re-runs only stereo stages).
+
+The project is built once (a module fixture; the module is one xdist group, so one worker builds it under
+``--dist loadgroup``) and committed; each test starts from that commit (``project``: tracked files from git,
+outputs from the DVC cache), so the tests hold in any order and alone."""
 
 from __future__ import annotations
 
@@ -25,8 +29,10 @@ ROOT = Path(__file__).resolve().parents[2]
 # The tiny stereo network (two training steps) predicts no valid disparity, so stereo clouds would be
 # empty and the detector would have nothing to train on: the smoke run's clouds come from the LiDAR
 # (clouds.source=lidar, the upper-bound source). Stereo clouds are built and checked in tests/clouds.
+# The detector trains in one process (profile.detector.nproc=1; the tiny profile inherits 2 from cpu_small):
+# training under torchrun is tests/detector's, and the smoke run trains the detector twice.
 TINY = ["profile=tiny", "data.synth.n_train=4", "data.synth.n_val=2", "data.synth.n_test=2",
-        "data.synth.scale=0.25", "clouds.source=lidar"]
+        "data.synth.scale=0.25", "clouds.source=lidar", "profile.detector.nproc=1"]
 
 
 def _run(args: list[str], cwd: Path) -> str:
@@ -38,7 +44,7 @@ def _run(args: list[str], cwd: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
     repo = tmp_path_factory.mktemp("project")
     for name in ("pipeline", "stages", "conf", "dvc.yaml", ".dvc", ".dvcignore", ".gitignore"):
         src = ROOT / name
@@ -52,6 +58,20 @@ def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
     _run(["git", "add", "-A"], repo)
     _run(["git", "-c", "user.name=test", "-c", "user.email=test@example.invalid", "commit", "-qm", "tiny"], repo)
     return repo
+
+
+@pytest.fixture
+def project(built: Path) -> Path:
+    """The built project at its commit (the tiny defaults, every output in place), whatever an earlier test left.
+
+    What a test changes shows in git: params.yaml, dvc.lock (an `exp run` or `repro` writes the stages it
+    ran), a code edit. Then the tracked files come back from git and the outputs from the DVC cache."""
+    if _run(["git", "status", "--porcelain"], built):
+        _run(["git", "reset", "-q", "--hard"], built)
+        _run(["git", "clean", "-qfd"], built)
+        _run(["dvc", "checkout", "--force"], built)
+        assert json.loads(_run(["dvc", "status", "--json"], built)) == {}
+    return built
 
 
 def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
@@ -203,9 +223,7 @@ def test_masks_override_reruns_only_the_stages_from_the_masks_on(project: Path) 
     params = project / "params.yaml"
     original = params.read_text()
     before = {"synthesize", "ingest", "depth_gt", "mask_gt", "train_stereo@car", "train_seg", "segment@learned"}
-    try:
-        # back to the defaults first (an earlier test may have left another stereo model in the workspace)
-        _run(["dvc", "exp", "run", *[arg for o in TINY for arg in ("-S", o)]], project)
+    try:  # from the defaults (the fixture: whatever stereo model an earlier test left)
         for source, producer in (("labels", set()), ("external", {"masks_external@external"})):
             overrides = [arg for o in [*TINY, f"masks={source}"] for arg in ("-S", o)]
             out = _run(["dvc", "exp", "run", *overrides], project)
@@ -227,8 +245,7 @@ def test_shard_stages_run_side_by_side_and_merge_to_the_same_outputs(project: Pa
     original = params.read_text()
     metrics = ("stereo.json", "clouds.json", "detection.json")
     try:
-        _run(["dvc", "exp", "run", *[arg for o in TINY for arg in ("-S", o)]], project)  # the one-shard defaults
-        before = {m: json.loads((project / "data/metrics" / m).read_text()) for m in metrics}
+        before = {m: json.loads((project / "data/metrics" / m).read_text()) for m in metrics}  # one shard (the fixture)
         params.write_text(compose([*TINY, "fanout.shards=[0,1]"], conf_dir=ROOT / "conf"))
         env = {**os.environ, "DVC_NO_ANALYTICS": "1"}
         env.pop("NUMBA_CACHE_DIR", None)
@@ -260,8 +277,7 @@ def test_a_training_run_seen_before_is_restored_from_the_run_cache(project: Path
     training = {"train_stereo@car", "train_seg", "train_detector@car"}
     models = ("data/models/stereo/car.pt", "data/models/seg.pt", "data/models/detector/car.pt")
     try:
-        _run(["dvc", "exp", "run", *[arg for o in TINY for arg in ("-S", o)]], project)  # the defaults, seed 0
-        before = {m: (project / m).read_bytes() for m in models}
+        before = {m: (project / m).read_bytes() for m in models}  # the defaults, seed 0 (the fixture)
         out = _run(["dvc", "exp", "run", *[arg for o in [*TINY, "seed=1"] for arg in ("-S", o)]], project)
         assert training <= set(re.findall(r"Running stage '([^']+)'", out)), out
         assert any((project / m).read_bytes() != before[m] for m in models)

@@ -1,52 +1,80 @@
 """Kill a stage mid-write (SIGKILL) and look at what it leaves: a helper for any stage.
 
-:func:`kill_mid_write` runs the stage module's ``main(["--params", <file>, ...])`` in a subprocess
+:func:`kill_mid_write` runs the stage module's ``main(["--params", <file>, ...])`` in a child process
 whose :class:`pipeline.store.SplitWriter` is slowed down (a pause after each frame it writes) and
-reports its first written frames on stdout, then SIGKILLs it while the store is half written: frames
+reports its first written frames to the parent, then SIGKILLs it while the store is half written: frames
 are in the writer's temporary directory, the rename has not happened. The stage code itself is
 unchanged, so any stage that writes through :class:`pipeline.store.StoreWriter` can be tested this
 way; a stage that writes plain files is slowed down at another function (``hook``, e.g. the one that
 writes each file) and names the temporary path it must be writing to at the kill.
+
+The children are forked from one server process that has imported the heavy third-party libraries (torch,
+numpy, zarr, numba) and nothing of the project: each child imports the hook's module, slows it down and
+only then imports the stage, as a fresh interpreter would, without paying for torch's import on every kill.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
+import multiprocessing
 import os
 import signal
-import subprocess
 import sys
 import tempfile
-import textwrap
 import time
+from functools import cache
+from multiprocessing.connection import Connection
+from multiprocessing.context import ForkServerContext
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]
 MARK = "KILL-ME-NOW"
 
 STORE_WRITE = "pipeline.store:SplitWriter.write"
+# imported once by the server the children fork from: third-party only, so that the hook is in place
+# before any project module is imported (a stage's `from x import f` then binds the slowed-down f)
+PRELOAD = ["numpy", "torch", "zarr", "numba", "cv2", "yaml"]
 
-_SCRIPT = """
-import importlib, sys, time
-owner_name, _, attr_path = {hook!r}.partition(":")
-owner = importlib.import_module(owner_name)
-*parents, attr = attr_path.split(".")
-for name in parents:
-    owner = getattr(owner, name)
-original = getattr(owner, attr)
-calls = [0]
-def slow(*args, **kwargs):
-    result = original(*args, **kwargs)
-    calls[0] += 1
-    if calls[0] == {after}:
-        print({mark!r}, flush=True)
-    time.sleep({pause})
-    return result
-setattr(owner, attr, slow)
-argv = ["--params", {params!r}, *{args!r}]
-sys.argv = [{module!r}, *argv]
-raise SystemExit(importlib.import_module({module!r}).main(argv))
-"""
+
+@cache
+def _server() -> ForkServerContext:
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(PRELOAD)
+    return ctx
+
+
+def _slowed_stage(module: str, argv: list[str], hook: str, after: int, pause: float, report: Connection,
+                  errors: str) -> None:  # fmt: skip
+    """The child: ``module.main(argv)`` with ``hook`` slowed down, ``MARK`` sent after its ``after``-th call."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.chdir(ROOT)
+    with open(os.devnull, "w") as null, open(errors, "w") as err:
+        os.dup2(null.fileno(), 1)
+        os.dup2(err.fileno(), 2)
+    import torch
+
+    torch.set_num_threads(1)
+    owner_name, _, attr_path = hook.partition(":")
+    owner: Any = importlib.import_module(owner_name)
+    *parents, attr = attr_path.split(".")
+    for name in parents:
+        owner = getattr(owner, name)
+    original = getattr(owner, attr)
+    calls = [0]
+
+    def slow(*args: Any, **kwargs: Any) -> Any:
+        result = original(*args, **kwargs)
+        calls[0] += 1
+        if calls[0] == after:
+            report.send(MARK)
+        time.sleep(pause)
+        return result
+
+    setattr(owner, attr, slow)
+    sys.argv = [module, *argv]
+    raise SystemExit(importlib.import_module(module).main(argv))
 
 
 def fingerprint(path: Path) -> dict[str, str] | None:
@@ -80,33 +108,31 @@ def kill_mid_write(module: str, params: Path, out: Path, after_frames: int = 1, 
     :meth:`SplitWriter.write`: the kill comes in the pause after its ``after_frames``-th call, and then
     ``temporary`` (default: the store writer's ``.<out name>.tmp-<pid>`` beside ``out``) must exist.
     """
-    script = textwrap.dedent(_SCRIPT).format(after=after_frames, mark=MARK, pause=pause, module=module,
-                                             params=str(params), args=list(args), hook=hook)  # fmt: skip
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    errors = tempfile.TemporaryFile("w+")
-    proc = subprocess.Popen([sys.executable, "-c", script], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                            stderr=errors, text=True)  # fmt: skip
-    assert proc.stdout is not None
-    deadline = time.monotonic() + timeout
-    try:
-        for line in proc.stdout:
-            if line.strip() == MARK:
-                break
-            assert time.monotonic() < deadline, f"{module} wrote no frame within {timeout} s"
-        else:
-            rc = proc.wait()
-            errors.seek(0)
-            raise AssertionError(f"{module} ended (rc {rc}) before writing {after_frames} frames:\n"
-                                 f"{errors.read()[-3000:]}")
-        assert proc.poll() is None, f"{module} finished before it could be killed"
-        written = temporary if temporary is not None else out.parent / f".{out.name}.tmp-{proc.pid}"
-        assert written.exists(), f"no temporary {written} of {out} while writing"
-        os.kill(proc.pid, signal.SIGKILL)
-        assert proc.wait(timeout=30) == -signal.SIGKILL
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
-        errors.close()
+    ctx = _server()
+    receive, send = ctx.Pipe(duplex=False)
+    with tempfile.NamedTemporaryFile("r", suffix=".stderr") as errors:
+        proc = ctx.Process(target=_slowed_stage, args=(module, ["--params", str(params), *args], hook, after_frames,
+                                                       pause, send, errors.name))  # fmt: skip
+        proc.start()
+        send.close()
+        try:
+            try:
+                assert receive.poll(timeout), f"{module} wrote no frame within {timeout} s"
+                assert receive.recv() == MARK
+            except EOFError:
+                proc.join()
+                raise AssertionError(f"{module} ended (rc {proc.exitcode}) before writing {after_frames} frames:\n"
+                                     f"{errors.read()[-3000:]}") from None  # fmt: skip
+            assert proc.is_alive(), f"{module} finished before it could be killed"
+            assert proc.pid is not None
+            written = temporary if temporary is not None else out.parent / f".{out.name}.tmp-{proc.pid}"
+            assert written.exists(), f"no temporary {written} of {out} while writing"
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.join(timeout=30)
+            assert proc.exitcode == -signal.SIGKILL
+        finally:
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+            receive.close()
     return proc.pid
