@@ -92,6 +92,14 @@ def test_the_scan_follows_helpers_fixtures_and_imports_and_reads_both_kinds_of_m
             importlib.import_module("stages.report").main([])
 
 
+        def test_one_worker():
+            load_section(workers=1)
+
+
+        def test_a_pool_of_workers():
+            load_section(workers=2)
+
+
         @pytest.mark.integration
         def test_marked():
             _dvc("repro")
@@ -102,6 +110,8 @@ def test_the_scan_follows_helpers_fixtures_and_imports_and_reads_both_kinds_of_m
         "test_via_fixture": (True, False),
         "test_python_command": (True, False),
         "test_import_module_main": (True, False),
+        "test_one_worker": (False, False),
+        "test_a_pool_of_workers": (True, False),
         "test_marked": (True, True),
     }
     whole = _write(tmp_path, "test_whole.py", """

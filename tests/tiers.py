@@ -4,7 +4,8 @@ A test is an integration test when it -- its body, the module-level functions it
 it requests (from its module and the conftest.py files above it, autouse ones included) and the helpers it
 imports from tests/ -- does any of:
 
-- starts a process: names ``subprocess``, ``multiprocessing`` or ``Popen``, or ``os.fork``;
+- starts a process: names ``subprocess``, ``multiprocessing`` or ``Popen``, or ``os.fork``, or passes
+  ``workers=`` / ``num_workers=`` a count above 1 or a variable (a library's process pool, DataLoader workers);
 - runs a command line of ``dvc``, ``git``, ``torchrun`` or ``python``: a list or tuple literal whose first
   element is that string (or ``sys.executable``);
 - runs a whole stage: calls ``main``, ``run``, ``train`` or ``detect`` of a stage module (``stages.<name>``
@@ -31,6 +32,7 @@ TESTS = ROOT / "tests"
 PROCESS_NAMES = frozenset({"subprocess", "multiprocessing", "Popen"})
 COMMANDS = frozenset({"dvc", "git", "torchrun", "python", "python3"})
 STAGE_ENTRIES = frozenset({"main", "run", "train", "detect"})
+WORKER_ARGS = frozenset({"workers", "num_workers"})  # a library's process pool / DataLoader workers
 
 
 @cache
@@ -135,6 +137,14 @@ def _stage_call(node: ast.Call, mod: Module) -> bool:
     return False
 
 
+def _more_than_one(value: ast.expr) -> bool:
+    """``workers=2``, or ``workers=workers`` (a parameter: a parametrized count, a helper's argument); not
+    ``workers=1`` nor an attribute (``args.workers``: a command line's, 0 unless given)."""
+    if isinstance(value, ast.Constant):
+        return isinstance(value.value, int) and value.value > 1
+    return isinstance(value, ast.Name)
+
+
 def direct_reasons(fn: ast.FunctionDef, mod: Module) -> list[str]:
     """What ``fn``'s own body (nested functions included) does that makes it an integration test."""
     reasons = []
@@ -150,6 +160,8 @@ def direct_reasons(fn: ast.FunctionDef, mod: Module) -> list[str]:
             reasons.append(f"runs the stages {ast.unparse(node)}")  # for stage in (synthesize, ingest): stage.main()
         elif isinstance(node, ast.Call) and _stage_call(node, mod):
             reasons.append(f"runs stage {ast.unparse(node.func)}")
+        elif isinstance(node, ast.keyword) and node.arg in WORKER_ARGS and _more_than_one(node.value):
+            reasons.append(f"starts worker processes ({ast.unparse(node)})")
     return sorted(set(reasons))
 
 

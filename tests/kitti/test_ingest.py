@@ -58,6 +58,7 @@ def test_ingest_round_trip(tmp_path: Path, kitti_calib: Calibration) -> None:
     np.testing.assert_array_equal(Calibration.from_array(train.frame("calib", 0)).P2, kitti_calib.P2)
 
 
+@pytest.mark.integration
 def test_parallel_ingest_is_identical(tmp_path: Path, kitti_calib: Calibration) -> None:
     root = make_root(tmp_path, kitti_calib, [(20, 30), (22, 31), (21, 30)])
     ingest(root.root, ["train"], tmp_path / "a.zarr", workers=1, progress=False)
@@ -77,6 +78,7 @@ def test_error_survives_a_process_pool() -> None:
     assert str(err) == "frame 000003: root/calib/000003.txt: calibration is missing P3"
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("workers", [1, 2])
 def test_bad_inputs_name_frame_and_file_and_keep_old_store(tmp_path: Path, kitti_calib: Calibration, workers: int) -> None:
     root = make_root(tmp_path, kitti_calib, [(20, 30), (22, 31), (21, 30)])

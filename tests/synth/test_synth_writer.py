@@ -87,6 +87,7 @@ def test_written_files_read_back_with_the_kitti_readers(written) -> None:  # typ
         assert np.array_equal(read_label_map(kroot.semantic(split, frame_id)), frame.semantic)
 
 
+@pytest.mark.integration
 def test_worker_count_does_not_change_a_byte(written, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     root, _ = written
     parallel = tmp_path / "parallel"

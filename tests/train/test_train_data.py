@@ -71,6 +71,7 @@ def test_keyed_augmentation_depends_only_on_epoch_and_index() -> None:
     assert torch.equal(KeyedDataset(ToyRegression(6), seed=3)[(2, 4)][0], ToyRegression(6)[4][0])
 
 
+@pytest.mark.integration
 def test_workers_produce_the_same_batches_as_the_main_process() -> None:
     data = KeyedDataset(ToyRegression(10), seed=8, augment=jitter)
 
