@@ -1,4 +1,5 @@
-"""Shared fixtures: a real KITTI calibration (frame 000000 of the object training set, as published)."""
+"""Shared fixtures: a real KITTI calibration (frame 000000 of the object training set, as published); and
+the order the work starts in under ``--dist loadgroup``: the longest xdist groups first."""
 
 from __future__ import annotations
 
@@ -16,6 +17,26 @@ R0_rect: 9.999128000000e-01 1.009263000000e-02 -8.511932000000e-03 -1.0127290000
 Tr_velo_to_cam: 6.927964000000e-03 -9.999722000000e-01 -2.757829000000e-03 -2.457729000000e-02 -1.162982000000e-03 2.749836000000e-03 -9.999955000000e-01 -6.127237000000e-02 9.999753000000e-01 6.931141000000e-03 -1.143899000000e-03 -3.321029000000e-01
 Tr_imu_to_velo: 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.086759000000e-01 -7.854027000000e-04 9.998898000000e-01 -1.482298000000e-02 3.195559000000e-01 2.024406000000e-03 1.482454000000e-02 9.998881000000e-01 -7.997231000000e-01
 """
+
+
+# The xdist groups (one work unit each under --dist loadgroup) that start first, in this order: the two halves
+# of the smoke run first on the two workers (the second waits for the first's build after the kill tests), then
+# the other module fixtures. Every other test follows, in collection order.
+FIRST = ("smoke", "kill", "fanout", "smoke-overrides", "detector_stages", "stereo_stages", "submission")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if getattr(config.option, "dist", None) == "loadgroup":
+        config.option.loadscopereorder = False  # xdist would order the units by their number of tests
+
+
+def _group(item: pytest.Item) -> str | None:
+    mark = item.get_closest_marker("xdist_group")
+    return str(mark.args[0]) if mark is not None and mark.args else None
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    items.sort(key=lambda item: FIRST.index(g) if (g := _group(item)) in FIRST else len(FIRST))
 
 
 @pytest.fixture

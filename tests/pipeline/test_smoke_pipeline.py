@@ -1,9 +1,10 @@
 """Whole-pipeline smoke run: real `dvc repro` of every stage on a tiny synthetic dataset, then the
 caching contract (nothing re-runs; a stereo override re-runs only stereo stages).
 
-The project is built once (a module fixture; the module is one xdist group, so one worker builds it under
-``--dist loadgroup``) and committed; each test starts from that commit (``project``: tracked files from git,
-outputs from the DVC cache), so the tests hold in any order and alone."""
+The project is built and committed once per test run (``pristine``: the first xdist worker to need it builds
+it, the other waits for it and reuses it; tests/shared.py). Its tests come in two xdist groups, one per worker
+under ``--dist loadgroup``, each on its own copy (``built``); each test starts from the commit (``project``:
+tracked files from git, outputs from the DVC cache), so the tests hold in any order and alone."""
 
 from __future__ import annotations
 
@@ -20,11 +21,14 @@ import yaml
 
 from pipeline.store import DETECTIONS, StoreReader
 from stages.compose_params import compose
+from tests.shared import built_once, copy_project
 from tests.stage_deps import import_closure, stage_modules
 from tests.stage_params import stages_reached
 
-# the integration tier; the module fixture is built once: its tests share one xdist worker (--dist loadgroup)
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("smoke")]
+# the integration tier (tests/tiers.py); its tests in two xdist groups (SMOKE, OVERRIDES) of about equal length
+pytestmark = pytest.mark.integration
+SMOKE = pytest.mark.xdist_group("smoke")  # the build, the checks of the built project, the run cache
+OVERRIDES = pytest.mark.xdist_group("smoke-overrides")  # stereo and masks overrides, shards
 ROOT = Path(__file__).resolve().parents[2]
 # The tiny stereo network (two training steps) predicts no valid disparity, so stereo clouds would be
 # empty and the detector would have nothing to train on: the smoke run's clouds come from the LiDAR
@@ -43,9 +47,7 @@ def _run(args: list[str], cwd: Path) -> str:
     return proc.stdout
 
 
-@pytest.fixture(scope="module")
-def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    repo = tmp_path_factory.mktemp("project")
+def _build(repo: Path) -> None:
     for name in ("pipeline", "stages", "conf", "dvc.yaml", ".dvc", ".dvcignore", ".gitignore"):
         src = ROOT / name
         if src.is_dir():
@@ -57,7 +59,18 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
     _run(["dvc", "repro"], repo)
     _run(["git", "add", "-A"], repo)
     _run(["git", "-c", "user.name=test", "-c", "user.email=test@example.invalid", "commit", "-qm", "tiny"], repo)
-    return repo
+
+
+@pytest.fixture(scope="module")
+def pristine(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny project after its `dvc repro`, committed: built once per test run, never changed."""
+    return built_once(tmp_path_factory, "smoke-project", _build)
+
+
+@pytest.fixture(scope="module")
+def built(pristine: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """This worker's working copy of the pristine project."""
+    return copy_project(pristine, tmp_path_factory.mktemp("smoke") / "project")
 
 
 @pytest.fixture
@@ -74,6 +87,7 @@ def project(built: Path) -> Path:
     return built
 
 
+@SMOKE
 def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
     data = project / "data"
     assert (data / "raw/synthetic/ImageSets/train.txt").read_text().split() == ["000000", "000001", "000002", "000003"]
@@ -135,11 +149,13 @@ def test_every_stage_ran_and_wrote_its_outputs(project: Path) -> None:
         assert sorted(archive.namelist()) == [f"{i}.txt" for i in test_ids]
 
 
+@SMOKE
 def test_second_repro_runs_nothing(project: Path) -> None:
     out = _run(["dvc", "repro"], project)
     assert "Running stage" not in out
 
 
+@SMOKE
 def test_lock_hashes_only_tracked_files_of_code_folders(project: Path) -> None:
     """numba caches, __pycache__ and *.pyc never enter a folder dependency's hash (same on every machine)."""
     lock = yaml.safe_load((project / "dvc.lock").read_text())["stages"]
@@ -154,6 +170,7 @@ def test_lock_hashes_only_tracked_files_of_code_folders(project: Path) -> None:
     assert folders > 0
 
 
+@SMOKE
 def test_an_edit_deep_in_the_graph_reruns_exactly_the_stages_that_import_it(project: Path) -> None:
     edited = "pipeline/geometry/boxes.py"
     expected = {s for s, m in stage_modules(project / "dvc.yaml").items() if edited in import_closure(m, project)}
@@ -182,6 +199,7 @@ def test_an_edit_deep_in_the_graph_reruns_exactly_the_stages_that_import_it(proj
     assert json.loads(_run(["dvc", "status", "--json"], project)) == {}
 
 
+@OVERRIDES
 def test_stereo_override_reruns_only_stereo_stages(project: Path) -> None:
     params = project / "params.yaml"
     original = params.read_text()
@@ -218,6 +236,7 @@ def test_stereo_override_reruns_only_stereo_stages(project: Path) -> None:
         params.write_text(original)
 
 
+@OVERRIDES
 def test_masks_override_reruns_only_the_stages_from_the_masks_on(project: Path) -> None:
     """The stereo models are trained on GT masks: a test-time masks source re-runs infer_stereo onwards only."""
     params = project / "params.yaml"
@@ -226,7 +245,8 @@ def test_masks_override_reruns_only_the_stages_from_the_masks_on(project: Path) 
     try:  # from the defaults (the fixture: whatever stereo model an earlier test left)
         for source, producer in (("labels", set()), ("external", {"masks_external@external"})):
             overrides = [arg for o in [*TINY, f"masks={source}"] for arg in ("-S", o)]
-            out = _run(["dvc", "exp", "run", *overrides], project)
+            # up to export_clouds (the clouds and their export): every stage before the masks is upstream of it
+            out = _run(["dvc", "exp", "run", *overrides, "export_clouds"], project)
             ran = set(re.findall(r"Running stage '([^']+)'", out))
             assert producer | {"infer_stereo", "clouds", "export_clouds"} <= ran, out
             assert not ran & before, out
@@ -238,6 +258,7 @@ def test_masks_override_reruns_only_the_stages_from_the_masks_on(project: Path) 
         params.write_text(original)
 
 
+@OVERRIDES
 def test_shard_stages_run_side_by_side_and_merge_to_the_same_outputs(project: Path) -> None:
     """fanout.shards=[0,1] as the README runs it: the two inference shards as two `dvc repro -s` side by
     side, then `dvc repro`. The merged metrics equal those of one shard, and no training stage re-runs."""
@@ -249,11 +270,16 @@ def test_shard_stages_run_side_by_side_and_merge_to_the_same_outputs(project: Pa
         params.write_text(compose([*TINY, "fanout.shards=[0,1]"], conf_dir=ROOT / "conf"))
         env = {**os.environ, "DVC_NO_ANALYTICS": "1"}
         env.pop("NUMBA_CACHE_DIR", None)
-        procs = [subprocess.Popen(["dvc", "repro", "-s", f"infer_stereo_shard@{k}"], cwd=project, env=env,
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for k in (0, 1)]  # fmt: skip
-        for proc in procs:
+        procs = {k: subprocess.Popen(["dvc", "repro", "-s", f"infer_stereo_shard@{k}"], cwd=project, env=env,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for k in (0, 1)}  # fmt: skip
+        for k, proc in procs.items():
             out, _ = proc.communicate(timeout=600)
-            assert proc.returncode == 0, out
+            if proc.returncode != 0 and "Unable to acquire lock" in out:
+                # the two took DVC's repository lock at the same moment (its retry is short on a loaded
+                # machine): the one refused runs again, as a user would (the other has run meanwhile)
+                out = _run(["dvc", "repro", "-s", f"infer_stereo_shard@{k}"], project)
+            else:
+                assert proc.returncode == 0, out
         lock = yaml.safe_load((project / "dvc.lock").read_text())["stages"]
         assert {"infer_stereo_shard@0", "infer_stereo_shard@1"} <= set(lock)
         out = _run(["dvc", "repro"], project)
@@ -268,6 +294,7 @@ def test_shard_stages_run_side_by_side_and_merge_to_the_same_outputs(project: Pa
         params.write_text(original)
 
 
+@SMOKE
 def test_a_training_run_seen_before_is_restored_from_the_run_cache(project: Path) -> None:
     """No training output is ``persist``, so DVC keeps a run-cache entry for every training stage: back at
     params an earlier run had, the stage restores that run's model and logs instead of training again (a
@@ -278,7 +305,9 @@ def test_a_training_run_seen_before_is_restored_from_the_run_cache(project: Path
     models = ("data/models/stereo/car.pt", "data/models/seg.pt", "data/models/detector/car.pt")
     try:
         before = {m: (project / m).read_bytes() for m in models}  # the defaults, seed 0 (the fixture)
-        out = _run(["dvc", "exp", "run", *[arg for o in [*TINY, "seed=1"] for arg in ("-S", o)]], project)
+        # the training stages (and what they read) at seed 1; the stages after them keep the defaults' outputs
+        out = _run(["dvc", "exp", "run", *[arg for o in [*TINY, "seed=1"] for arg in ("-S", o)], *sorted(training)],
+                   project)  # fmt: skip
         assert training <= set(re.findall(r"Running stage '([^']+)'", out)), out
         assert any((project / m).read_bytes() != before[m] for m in models)
         out = _run(["dvc", "exp", "run", *[arg for o in TINY for arg in ("-S", o)]], project)
