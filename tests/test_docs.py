@@ -109,6 +109,7 @@ def test_readme_links_to_the_docs() -> None:
         assert doc in targets, f"README does not link {doc}"
 
 
+@pytest.mark.integration  # runs the report stage's main
 def test_report_stage_writes_results_md(tmp_path: Path) -> None:
     import json
 

@@ -1,6 +1,6 @@
 """A DVC remote shares the cache between clones: push a completed run of the real synthesize and ingest
 stages (tiny profile) to a local-directory remote, clone fresh, ``dvc pull``, and ``dvc repro`` there runs
-nothing; the pulled store is byte-identical. S3 / SSH remotes work the same way (README)."""
+nothing; the pulled store is byte-identical. S3 / SSH remotes work the same way (docs/beyond-one-machine.md)."""
 
 from __future__ import annotations
 

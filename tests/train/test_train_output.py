@@ -25,6 +25,7 @@ def _free_port() -> int:
         return int(sock.getsockname()[1])
 
 
+@pytest.mark.integration  # a two-process torchrun
 def test_a_two_process_run_prints_each_epoch_line_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # the job is a script: without this its `pipeline` would be the installed one, not this checkout's
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
