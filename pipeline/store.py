@@ -383,6 +383,18 @@ def replace_dir(src: str | Path, dst: str | Path) -> None:
 
 
 @contextmanager
+def _swap_in_on_success(staging: Path, dst: Path) -> Iterator[None]:
+    """Replace ``dst`` by the complete folder ``staging`` when the body returns; remove ``staging`` and
+    leave ``dst`` as it was when the body raises."""
+    try:
+        yield
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    _replace_dir(staging, dst)
+
+
+@contextmanager
 def staged_dir(dst: str | Path) -> Iterator[Path]:
     """Build a stage's output folder ``dst`` at a hidden temporary path beside it, then swap it in.
 
@@ -400,12 +412,8 @@ def staged_dir(dst: str | Path) -> Iterator[Path]:
     if staging.exists() or staging.is_symlink():
         shutil.rmtree(staging) if staging.is_dir() and not staging.is_symlink() else staging.unlink()
     staging.mkdir(parents=True)
-    try:
+    with _swap_in_on_success(staging, dst):
         yield staging
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    _replace_dir(staging, dst)
 
 
 @contextmanager
@@ -433,12 +441,8 @@ def writer_dir(dst: str | Path) -> Iterator[Path]:
     staging = dst.parent / f".{dst.name}.tmp-{os.getpid()}"
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
-    try:
+    with _swap_in_on_success(staging, dst):
         yield staging
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    _replace_dir(staging, dst)
 
 
 @contextmanager
