@@ -149,11 +149,10 @@ def detector_config(params: dict[str, Any]) -> tuple[DetectorNetConfig, DetectCo
         rcnn_loc_bin_size=det["rcnn_loc_bin_size"], rcnn_num_head_bin=det["rcnn_num_head_bin"],
         depth_normalizer=det["depth_normalizer"], seg_threshold=det["seg_threshold"],
     )  # fmt: skip
-    detect = DetectConfig(ProposalConfig(**det["test_proposals"]), det["score_threshold"], det["final_nms"])
+    detect = DetectConfig(proposals=ProposalConfig(**det["test_proposals"]), score_threshold=det["score_threshold"],
+                          final_nms=det["final_nms"])
     t = det["targets"]
-    targets = TargetConfig(t["gt_extra_width"], prof["rois_per_frame"], t["fg_ratio"], t["reg_fg_thresh"],
-                           t["cls_fg_thresh"], t["cls_bg_thresh"], t["cls_bg_thresh_lo"], t["hard_bg_ratio"],
-                           t["roi_jitter"])  # fmt: skip
+    targets = TargetConfig(**t, rois_per_frame=prof["rois_per_frame"])
     return net, detect, ProposalConfig(**det["train_proposals"]), targets
 
 

@@ -108,7 +108,7 @@ def _stereo_rows(stereo: Mapping[str, Any]) -> tuple[list[list[str]], list[str]]
         rows.append([f"confidence: {fg} pixels above 0.5", f"{100 * above:.0f} %", MISSING, MISSING, MISSING,
                      MISSING])  # fmt: skip
     gt = settings.get("gt")
-    gt_text = {"sparse": "projected sparse LiDAR", "dense": "completed (IP-Basic) depth"}.get(gt, str(gt or MISSING))
+    gt_text = {"sparse": "projected sparse LiDAR", "dense": "completed (IP-Basic) depth"}.get(str(gt), str(gt or MISSING))
     masks = settings.get("test_masks") or {}
     what = [f"stereo: the {settings.get('split', MISSING)} split ({settings.get('frames', MISSING)} frames), "
             f"the pixels with {gt_text} ground truth, group `{stereo.get('group', MISSING)}`, "
