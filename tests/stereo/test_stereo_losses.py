@@ -161,7 +161,7 @@ def test_fg_depth_weight_reweights_only_the_foreground_term(outputs_and_gt) -> N
     for key in plain:
         assert torch.equal(plain[key], p0[key]), key
     torch.testing.assert_close(p1["bg"], plain["bg"])
-    assert abs(float(p1["fg"] - plain["fg"])) > 1e-4
+    assert abs(float((p1["fg"] - plain["fg"]).detach())) > 1e-4
     # the finest level by hand: KL averaged with weights mask * valid / GT disparity
     s = out["strides"][-1]
     targets, valids = density_targets(gt, out["strides"], [t.shape[1] for t in out["log_density"]],
