@@ -194,6 +194,21 @@ stages:
           x: confidence_lo
           y: error_median
 
+  sgbm:
+    cmd: python -m stages.sgbm
+    deps: ["${paths.frames}",
+      pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/parallel.py, pipeline/progress.py,
+      pipeline/store.py,
+      pipeline/eval/__init__.py, pipeline/eval/sgbm_store.py, pipeline/eval/stereo_baselines.py,
+      pipeline/synth/__init__.py, pipeline/synth/config.py,
+      stages/__init__.py, stages/config.py, stages/sgbm.py]
+    params:
+      - stereo_eval.sgbm
+      - profile.workers
+      - profile.shard_mb
+    outs:
+      - ${paths.disparity_dir}_sgbm.zarr
+
   train_seg:
     cmd: python -m stages.train_seg
     deps: ["${paths.frames}", "${paths.masks_gt}",
@@ -266,11 +281,13 @@ stages:
     foreach: ${fanout.shards}
     do:
       cmd: python -m stages.clouds --shard ${item}
-      deps: ["${paths.frames}", "${masks.store}", "${paths.disparity_dir}",
+      deps: ["${paths.frames}", "${masks.store}", "${paths.disparity_dir}", "${paths.depth_gt}",
+        "${paths.disparity_dir}_sgbm.zarr",
         pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py,
         pipeline/progress.py, pipeline/shards.py, pipeline/store.py,
         pipeline/clouds/__init__.py, pipeline/clouds/build.py, pipeline/clouds/kernels.py, pipeline/clouds/metrics.py,
-        pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py,
+        pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py, pipeline/eval/sgbm_store.py,
+        pipeline/eval/stereo_baselines.py,
         pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
         pipeline/geometry/frames.py, pipeline/geometry/iou.py, pipeline/geometry/planes.py,
         pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
@@ -291,11 +308,13 @@ stages:
 
   clouds:
     cmd: python -m stages.clouds --merge
-    deps: ["${paths.frames}", "${masks.store}", "${paths.disparity_dir}", "${paths.clouds_dir}_shards",
+    deps: ["${paths.frames}", "${masks.store}", "${paths.disparity_dir}", "${paths.depth_gt}",
+      "${paths.disparity_dir}_sgbm.zarr", "${paths.clouds_dir}_shards",
       pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py,
       pipeline/progress.py, pipeline/shards.py, pipeline/store.py,
       pipeline/clouds/__init__.py, pipeline/clouds/build.py, pipeline/clouds/kernels.py, pipeline/clouds/metrics.py,
-      pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py,
+      pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py, pipeline/eval/sgbm_store.py,
+      pipeline/eval/stereo_baselines.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py, pipeline/geometry/iou.py, pipeline/geometry/planes.py,
       pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,

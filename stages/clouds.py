@@ -7,8 +7,9 @@ Fanned out by shard (:mod:`pipeline.shards`, ``fanout.shards``):
 
 Reads params.yaml: fanout, clouds, masks.name, profile.stereo_groups, class_groups, seed.
 
-For each group of ``profile.stereo_groups``: ``paths.disparity_dir``/<group>.zarr (or, with
-``clouds.source=lidar``, the frames store's LiDAR) and the test-time masks (``masks.store``) ->
+For each group of ``profile.stereo_groups``: ``paths.disparity_dir``/<group>.zarr (or, by ``clouds.source``:
+``lidar`` the frames store's LiDAR, ``depth`` the completed GT depth of ``paths.depth_gt``, ``sgbm`` the
+SGBM store ``<paths.disparity_dir>_sgbm.zarr`` of stage sgbm) and the test-time masks (``masks.store``) ->
 ``paths.clouds_dir``/<group>.zarr: foreground points of the group's classes and ground-plane points
 (pipeline/clouds/build.py), planes, counts. Measurements of the val split go to
 ``paths.metrics_dir``/clouds.json (top level: the first group; every group under ``groups``); a run with
@@ -23,10 +24,11 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.clouds.build import CloudsConfig, build_cloud_records, merge_records, summarize_records
+from pipeline.eval.sgbm_store import sgbm_store_path
 from pipeline.jsonio import write_json
 from pipeline.progress import summary_line
 from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames
-from pipeline.store import CLOUDS, DISPARITY, FRAMES, MASKS, StoreReader, staged_dir
+from pipeline.store import CLOUDS, DEPTH_GT, DISPARITY, FRAMES, MASKS, StoreReader, staged_dir
 from stages.config import (
     MasksConfig,
     PathsConfig,
@@ -55,12 +57,19 @@ def _setup(params: dict[str, Any]) -> tuple[PathsConfig, ProfileConfig, MasksCon
     return paths, profile, masks, cfg, fanout, groups
 
 
+def source_store(paths: PathsConfig, cfg: CloudsConfig, group: str) -> Path | None:
+    """The store group ``group``'s points come from (``clouds.source``); None for the LiDAR scans."""
+    return {"stereo": Path(paths.disparity_dir) / f"{group}.zarr", "sgbm": sgbm_store_path(paths.disparity_dir),
+            "depth": Path(paths.depth_gt)}.get(cfg.source)  # fmt: skip
+
+
 def group_splits(paths: PathsConfig, masks: MasksConfig, cfg: CloudsConfig, group: str) -> list[str]:
     """The splits of group ``group``'s clouds: those of the frames store that every input store holds."""
     frames = StoreReader(paths.frames, FRAMES)
     have = set(StoreReader(masks.store, MASKS).splits)
-    if cfg.source == "stereo":
-        have &= set(StoreReader(Path(paths.disparity_dir) / f"{group}.zarr", DISPARITY).splits)
+    store = source_store(paths, cfg, group)
+    if store is not None:
+        have &= set(StoreReader(store, DEPTH_GT if cfg.source == "depth" else DISPARITY).splits)
     return [s for s in ("train", "val", "test") if s in frames.splits and s in have]
 
 
@@ -75,9 +84,8 @@ def run_shard(params: dict[str, Any], shard: int) -> None:
     with staged_dir(shard_dir(paths.clouds_dir, shard)) as staging:
         for group, classes in groups.items():
             splits = group_splits(paths, masks, cfg, group)
-            disparity = Path(paths.disparity_dir) / f"{group}.zarr"
             records = build_cloud_records(paths.frames, masks.store, staging / f"{group}.zarr", classes, cfg,
-                                          disparity=disparity if cfg.source == "stereo" else None, splits=splits,
+                                          disparity=source_store(paths, cfg, group), splits=splits,
                                           seed=read_seed(params),
                                           height_scale=width / KITTI_IMAGE_WIDTH, workers=profile.workers,
                                           shard_bytes=profile.shard_mb * 2**20,

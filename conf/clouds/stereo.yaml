@@ -1,7 +1,7 @@
 # Pseudo-LiDAR clouds (stage clouds): disparity -> points by Eq. 1 with each frame's P2 and P2/P3
 # baseline, 4th channel the stereo confidence; foreground points of the group's classes plus the points
 # within ground_tau of a per-frame RANSAC ground plane (3DOP). See pipeline/clouds/build.py.
-source: stereo              # stereo | lidar (the frames store's LiDAR: the detector's upper bound)
+source: stereo              # stereo (the network) | lidar (the scans: the upper bound) | depth (completed GT depth) | sgbm
 lidar_channel: one          # source=lidar: 4th channel 1 (one) or the reflectance
 min_disparity: 1.0          # px; smaller disparities give no point (no division by zero)
 max_depth: 80.0             # m; no points farther away (no points at infinity)

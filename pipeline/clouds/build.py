@@ -7,6 +7,10 @@ Per frame:
    fourth channel the stereo confidence in [0, 1]. Pixels below ``min_disparity`` or deeper than
    ``max_depth`` give no point. LiDAR (``source="lidar"``): the frame's scan in the rect frame, kept
    where it projects into the left image with positive depth, fourth channel 1 or the reflectance.
+   The decomposition rows of the detection gap: ``source="depth"`` takes the disparity of the completed
+   ground-truth depth (``depth_gt``: f_u b / IP-Basic depth) with confidence 1 -- a perfect stereo
+   network, the same masks and ground points; ``source="sgbm"`` takes OpenCV's StereoSGBM store
+   (:mod:`pipeline.eval.sgbm_store`: its disparity, confidence 1 where it matched, 0 where filled).
 2. Points outside PointRCNN's area scope (x [-40, 40], y [-1, 3], z [0, 70.4] m by default) are dropped.
 3. Foreground: points of pixels whose test-time mask instance has one of the group's classes or a type
    the detector trains as one of them (Van as Car, Person_sitting as Pedestrian: PointRCNN's
@@ -42,11 +46,23 @@ from pipeline.geometry.frames import rect_to_image, stereo_baseline
 from pipeline.geometry.planes import nominal_plane, plane_angle_deg, ransac_plane
 from pipeline.kitti.calib import Calibration
 from pipeline.kitti.labels import columns_to_labels
-from pipeline.store import CLOUDS, DEFAULT_SHARD_BYTES, DISPARITY, FRAMES, MASKS, SplitReader, StoreError, StoreReader
+from pipeline.store import (
+    CLOUDS,
+    DEFAULT_SHARD_BYTES,
+    DEPTH_GT,
+    DISPARITY,
+    FRAMES,
+    MASKS,
+    SplitReader,
+    StoreError,
+    StoreReader,
+)
 
 REGIONS = ("auto", "road", "below_horizon")
 LIDAR_CHANNELS = ("one", "reflectance")
-SOURCES = ("stereo", "lidar")
+SOURCES = ("stereo", "lidar", "depth", "sgbm")
+#: the sources whose points come from a disparity map (Eq. 1); ``lidar`` takes the scan
+DISPARITY_SOURCES = ("stereo", "depth", "sgbm")
 
 
 @dataclass(frozen=True)
@@ -86,7 +102,7 @@ class CloudParams:
 class CloudsConfig(CloudParams):
     """Params section ``clouds``: where the points come from, and the construction knobs."""
 
-    source: str  # stereo (pseudo-LiDAR from disparity) | lidar (the frames store's scans: the upper bound)
+    source: str  # stereo (the network) | lidar (the scans: upper bound) | depth (completed GT depth) | sgbm
     lidar_channel: str  # source=lidar: 4th channel 1 (one) or the reflectance
 
     def __post_init__(self) -> None:
@@ -259,15 +275,19 @@ def _frame(job: _Job, split: str, index: int) -> dict[str, Any]:
     road = ms.map("road", index) if ms.has("road") else None
     seed = job.seed * 1_000_003 + index
     no_disparity = False
-    if job.source == "stereo":
+    if job.source in DISPARITY_SOURCES:
         assert job.disparity is not None
-        ds = StoreReader(job.disparity, DISPARITY).split(split)
-        disparity = ds.map("disparity", index)
+        if job.source == "depth":  # the completed GT depth as disparity, confidence 1
+            disparity = StoreReader(job.disparity, DEPTH_GT).split(split).map("disparity", index)
+            confidence = np.ones_like(disparity)
+        else:
+            ds = StoreReader(job.disparity, DISPARITY).split(split)
+            disparity, confidence = ds.map("disparity", index), ds.map("confidence", index)
         if disparity.shape != instance.shape:
             raise StoreError(f"{job.disparity}: frame {frame_id} ({split}) disparity is {disparity.shape} but its "
                              f"masks in {job.masks} are {instance.shape}")  # fmt: skip
         no_disparity = not bool((disparity >= job.params.min_disparity).any())
-        cloud = stereo_cloud(disparity, ds.map("confidence", index), instance, lookup, road, calib.P2,
+        cloud = stereo_cloud(disparity, confidence, instance, lookup, road, calib.P2,
                              stereo_baseline(calib), job.params, seed)  # fmt: skip
     else:
         cloud = lidar_cloud(fr.ragged("lidar", index), lookup[instance], region_mask(instance, road, calib.P2, job.params),
@@ -298,6 +318,10 @@ def build_clouds(frames: str | Path, masks: str | Path, out: str | Path, classes
     """Write the clouds of ``classes`` for ``splits`` (default: every split of the frames store that the
     masks (and disparity) stores hold) to ``out``; returns per-split statistics and, for
     ``measure_splits``, the measurements of :func:`pipeline.clouds.metrics.summarize`.
+
+    ``disparity``: the store the points come from, by ``params.source``: the network's disparity store
+    (``stereo``), SGBM's (``sgbm``, :mod:`pipeline.eval.sgbm_store`) or the ``depth_gt`` store (``depth``);
+    ``lidar`` reads the frames store's scans and needs none.
     """
     stats = build_cloud_records(frames, masks, out, classes, params, disparity=disparity, splits=splits, measure_splits=measure_splits, seed=seed,
                                 height_scale=height_scale, workers=workers, shard_bytes=shard_bytes, attrs=attrs,
@@ -319,11 +343,12 @@ def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, 
     seeds use a frame's index in its split, so a shard's clouds are those of a run over every frame.
     """
     source, lidar_channel = params.source, params.lidar_channel
-    if source == "stereo" and disparity is None:
-        raise ValueError("a stereo cloud needs the disparity store")
+    if source in DISPARITY_SOURCES and disparity is None:
+        raise ValueError(f"a cloud of source {source!r} needs its disparity store (source=depth: the depth_gt store)")
     fstore = StoreReader(frames, FRAMES)
     mstore = StoreReader(masks, MASKS)
-    dstore = StoreReader(disparity, DISPARITY) if disparity is not None and source == "stereo" else None
+    dstore = (StoreReader(disparity, DEPTH_GT if source == "depth" else DISPARITY)
+              if disparity is not None and source in DISPARITY_SOURCES else None)  # fmt: skip
     have = [s for s in fstore.splits if s in mstore.splits and (dstore is None or s in dstore.splits)]
     chosen = splits or have
     ids = {}

@@ -207,3 +207,94 @@ def test_mismatched_stores_name_the_store_and_frame(stores: Stores, tmp_path) ->
                 w.write(i, disparity=np.zeros((H, W), np.float32), confidence=np.zeros((H, W), np.float32), seconds=0.0)
     with pytest.raises(StoreError, match=r"bad_disp.zarr: disparity split 'train' .*frame 000001 is missing"):
         build_clouds(stores.frames, stores.masks, tmp_path / "c.zarr", ["Car"], PARAMS, disparity=bad, progress=False)
+
+
+def _depth_gt_store(stores: Stores, path, disparity: np.ndarray):
+    """A depth_gt store over the fixture's frames whose every frame has ``disparity`` (dense depth f b / d)."""
+    from pipeline.store import DEPTH_GT, StoreWriter
+
+    fu, b = stores.world.calib.P2[0, 0], stereo_baseline(stores.world.calib)
+    dense = np.where(disparity > 0, fu * b / np.maximum(disparity, 1e-9), 0).astype(np.float32)
+    with StoreWriter(path, DEPTH_GT, producer="test") as gs:
+        for split, frames in stores.ids.items():
+            w = gs.split(split, frames, map_shape=(H, W))
+            for i in range(len(frames)):
+                w.write(i, sparse=dense, dense=dense, disparity=disparity, valid=dense > 0, dense_right=dense,
+                        disparity_right=disparity)  # fmt: skip
+    return path
+
+
+def test_depth_source_is_the_gt_disparity_with_confidence_one(stores: Stores, tmp_path) -> None:
+    """clouds.source=depth: the points of a stereo cloud whose disparity is depth_gt's, 4th channel 1."""
+    from pipeline.store import DISPARITY, StoreWriter
+
+    disparity = stores.world.disparity
+    gt = _depth_gt_store(stores, tmp_path / "depth_gt.zarr", disparity)
+    ones = tmp_path / "ones.zarr"
+    with StoreWriter(ones, DISPARITY, producer="test") as ds:
+        for split, frames in stores.ids.items():
+            w = ds.split(split, frames, map_shape=(H, W))
+            for i in range(len(frames)):
+                w.write(i, disparity=disparity, confidence=np.ones((H, W), np.float32), seconds=0.0)
+    a = build_clouds(stores.frames, stores.masks, tmp_path / "depth.zarr", ["Car"], replace(PARAMS, source="depth"),
+                     disparity=gt, progress=False)  # fmt: skip
+    b = build_clouds(stores.frames, stores.masks, tmp_path / "stereo.zarr", ["Car"], PARAMS, disparity=ones,
+                     progress=False)  # fmt: skip
+    assert a["val"]["mean_points"] == b["val"]["mean_points"] and a["train"] == b["train"]
+    depth, stereo = StoreReader(tmp_path / "depth.zarr", CLOUDS), StoreReader(tmp_path / "stereo.zarr", CLOUDS)
+    assert depth.attrs["source"] == "depth"
+    for split, frames in stores.ids.items():
+        for i in range(len(frames)):
+            pa, pb = depth.split(split).ragged("points", i), stereo.split(split).ragged("points", i)
+            np.testing.assert_array_equal(pa, pb)
+            assert len(pa) > 0 and (pa[:, 3] == 1.0).all()
+    with pytest.raises(ValueError, match="source 'depth' needs"):
+        build_clouds(stores.frames, stores.masks, tmp_path / "x.zarr", ["Car"], replace(PARAMS, source="depth"),
+                     progress=False)  # fmt: skip
+
+
+def test_sgbm_store_recovers_a_known_shift_and_feeds_the_clouds(tmp_path) -> None:
+    """The SGBM store of a textured pair whose right image is the left shifted by 8 px: disparity 8 where
+    SGBM matched (confidence 1), confidence 0 on the no-match left border; source=sgbm builds clouds."""
+    from pipeline.eval.sgbm_store import sgbm_store_path, write_sgbm_store
+    from pipeline.eval.stereo_baselines import SgbmSettings
+    from pipeline.kitti.labels import CLASSES
+    from pipeline.store import DISPARITY, FRAMES, MASKS, StoreWriter
+    from tests.clouds.conftest import make_calib
+
+    assert sgbm_store_path("data/derived/disparity").as_posix() == "data/derived/disparity_sgbm.zarr"
+    rng = np.random.default_rng(3)
+    h, w, shift = 48, 96, 8
+    texture = rng.integers(0, 256, (h, w + shift, 3), dtype=np.uint8)
+    left, right = texture[:, :w], texture[:, shift:]  # left(u) = right(u - shift)
+    calib = make_calib()
+    ids = {"train": ["000000"], "val": ["000001"]}
+    frames, masks = tmp_path / "frames.zarr", tmp_path / "masks.zarr"
+    with StoreWriter(frames, FRAMES, producer="test", attrs={"classes": list(CLASSES)}) as fs, \
+            StoreWriter(masks, MASKS, producer="test", attrs={"classes": list(CLASSES)}) as ms:  # fmt: skip
+        for split, f in ids.items():
+            fw, mw = fs.split(split, f, map_shape=(h, w)), ms.split(split, f, map_shape=(h, w))
+            fw.write(0, left=np.ascontiguousarray(left), right=np.ascontiguousarray(right), calib=calib.as_array(),
+                     lidar=np.zeros((0, 4), np.float32))  # fmt: skip
+            instance = np.zeros((h, w), np.uint16)
+            instance[10:30, 30:60] = 1
+            mw.write(0, instance=instance, instances={"type": np.array([CLASSES.index("Car")], np.uint8),
+                                                      "label_index": np.zeros(1, np.int32), "score": np.ones(1, np.float32)})  # fmt: skip
+    out = tmp_path / "disparity_sgbm.zarr"
+    settings = SgbmSettings(num_disparities=16, block_size=5)
+    assert write_sgbm_store(frames, out, settings, progress=False) == {"train": 1, "val": 1}
+    store = StoreReader(out, DISPARITY)
+    assert store.attrs["method"] == "opencv_sgbm" and store.attrs["settings"]["block_size"] == 5
+    d, c = store.split("val").map("disparity", 0), store.split("val").map("confidence", 0)
+    matched = c == 1.0
+    assert matched[:, 30:].mean() > 0.9 and not matched[:, :shift].any()  # the left border has no match
+    assert np.median(np.abs(d[matched] - shift)) < 0.25
+    summary = build_clouds(frames, masks, tmp_path / "clouds.zarr", ["Car"], replace(PARAMS, source="sgbm"),
+                           disparity=out, progress=False)  # fmt: skip
+    pts = StoreReader(tmp_path / "clouds.zarr", CLOUDS).split("val").ragged("points", 0)
+    kind = StoreReader(tmp_path / "clouds.zarr", CLOUDS).split("val").ragged("points", 0, "kind")
+    assert summary["val"]["frames"] == 1 and (kind == 0).sum() > 0
+    fu, b = calib.P2[0, 0], stereo_baseline(calib)
+    assert np.median(pts[kind == 0, 2]) == pytest.approx(fu * b / shift, rel=0.05)  # Eq. 1 depth of 8 px
+    with pytest.raises(ValueError, match="no split 'test'"):
+        write_sgbm_store(frames, tmp_path / "y.zarr", settings, splits=["test"], progress=False)
