@@ -87,6 +87,34 @@ def _car_moderate(exp: Experiment) -> dict[str, float | None]:
             "APBEV@0.7 moderate": ap(exp, "Car", "strict", "bev", "R11", "moderate")}  # fmt: skip
 
 
+def _gap(exp: Experiment) -> dict[str, float | None]:
+    out: dict[str, float | None] = {}
+    for iou, setting in (("0.5", "loose"), ("0.7", "strict")):
+        for metric, name in (("3d", "AP3D"), ("bev", "APBEV")):
+            out[f"{name}@{iou} moderate R40"] = ap(exp, "Car", setting, metric, "R40", "moderate")
+    out["AP3D@0.5 moderate R11"] = ap(exp, "Car", "loose", "3d", "R11", "moderate")
+    out["Car GT moderate"] = n_valid_gt(exp, "Car")
+    return out
+
+
+#: the clouds the detector trains and runs on (``clouds.source``), as the decomposition table names them
+SOURCE_ROWS = {"lidar": "LiDAR (upper bound)", "depth": "completed GT depth (a perfect stereo network)",
+               "stereo": "our stereo network", "sgbm": "OpenCV SGBM (no training)"}  # fmt: skip
+
+
+def source_of(exp: Experiment) -> str:
+    """The experiment's ``clouds.source`` (``stereo`` when the params do not say)."""
+    return str(exp.param("clouds.source") or "stereo")
+
+
+def source_label(exp: Experiment) -> str:
+    return SOURCE_ROWS.get(source_of(exp), f"clouds {source_of(exp)}")
+
+
+def _stereo_clouds(exps: Sequence[Experiment]) -> list[Experiment]:
+    return [e for e in exps if source_of(e) == "stereo"]
+
+
 ABLATION_ROWS = {(False, False, False): "HD3 baseline", (True, False, False): "+ split depth",
                  (True, True, False): "+ L_pc", (True, True, True): "+ confidence (CG-Stereo)"}  # fmt: skip
 
@@ -104,18 +132,30 @@ FULL_METHOD = ABLATION_ROWS[(True, True, True)]
 def ablation_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str]:
     """Table IV's experiments: those with the test-time masks of the method (not the oracle ``labels``,
     which are Table V's row), or every experiment when none has other masks; and a note that says so."""
-    kept = [e for e in exps if e.param("masks.name") != "labels"]
-    if kept and len(kept) < len(exps):
-        return kept, "rows with labelled (oracle) masks left out: they are Table V's"
-    return list(exps), ""
+    stereo = _stereo_clouds(exps) or list(exps)
+    kept = [e for e in stereo if e.param("masks.name") != "labels"]
+    notes = ["rows on other clouds (clouds.source) left out: they are the decomposition table's"] if len(stereo) < len(exps) else []
+    if kept and len(kept) < len(stereo):
+        return kept, "; ".join([*notes, "rows with labelled (oracle) masks left out: they are Table V's"])
+    return stereo, "; ".join(notes)
 
 
 def masks_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str]:
     """Table V's experiments: the full method's (split decoders, L_pc, confidence) with either masks, or
     every experiment when none is the full method; and a note that says so."""
-    kept = [e for e in exps if ablation_label(e) == FULL_METHOD]
+    stereo = _stereo_clouds(exps) or list(exps)
+    kept = [e for e in stereo if ablation_label(e) == FULL_METHOD]
     if kept and len(kept) < len(exps):
-        return kept, f"only the full method's rows ({FULL_METHOD}): the masks are the one difference"
+        return kept, f"only the full method's rows ({FULL_METHOD}) on the network's clouds: the masks are the one difference"
+    return stereo, ""
+
+
+def gap_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str]:
+    """The decomposition table's experiments: the full method's with the method's (learned) masks, one row
+    per ``clouds.source``, or every experiment when none is; and a note that says so."""
+    kept = [e for e in exps if ablation_label(e) == FULL_METHOD and e.param("masks.name") in (None, "learned")]
+    if kept and len(kept) < len(exps):
+        return kept, f"only the full method's rows ({FULL_METHOD}) with learned masks: the clouds are the one difference"
     return list(exps), ""
 
 
@@ -130,7 +170,8 @@ def masks_label(exp: Experiment) -> str:
 def method_label(exp: Experiment) -> str:
     """Table II's row: the ablation row, and the masks where they are not the method's own (learned)."""
     name = exp.param("masks.name")
-    return ablation_label(exp) + ("" if name in (None, "learned") else f", {masks_label(exp)}")
+    source = "" if source_of(exp) == "stereo" else f", clouds: {source_label(exp)}"
+    return ablation_label(exp) + ("" if name in (None, "learned") else f", {masks_label(exp)}") + source
 
 
 @dataclass(frozen=True)
@@ -168,6 +209,11 @@ TABLES = (
     TableSpec("table_v", "Table V: estimated vs labelled masks, car moderate AP at 0.7 IoU (R11), val",
               _cols(_car_moderate), _car_moderate, masks_label, paper.TABLE_V, note="rows from params: masks.name",
               select=masks_experiments, order=tuple(MASK_ROWS.values())),
+    TableSpec("table_gap", "The detection gap: one detector recipe on each cloud source, car moderate (R40), val",
+              _cols(_gap), _gap, source_label,
+              note="rows from params: clouds.source (the same masks, ground points and detector recipe); "
+                   "LiDAR is the detector's upper bound, completed GT depth the bound of a perfect stereo network",
+              select=gap_experiments, order=tuple(SOURCE_ROWS.values())),
 )  # fmt: skip
 
 

@@ -133,6 +133,30 @@ def test_oracle_masks_are_table_v_rows_and_table_v_holds_the_full_method_only() 
     assert build_table(_table("table_iv"), [exps[-1]]).frame.iloc[0]["experiments"] == "labelled_masks-s0"
 
 
+def test_the_gap_table_has_a_row_per_cloud_source_and_the_ablation_tables_none() -> None:
+    exps = [e for e in from_exp_show(exp_show()) if e.name != "main"]
+    for source, base in (("sgbm", 10.0), ("lidar", 80.0), ("depth", 70.0)):
+        p = params("none", 0)
+        p["clouds"] = {"source": source}
+        exps.append(Experiment(f"{source}-s0", "r", p, {"m/detection.json": detection(base), "m/stereo.json": stereo(0.05)}))
+    gap = build_table(_table("table_gap"), exps)
+    # the paper-style order (upper bounds first), the full method's rows only, one per source
+    assert list(gap.frame.index) == ["LiDAR (upper bound)", "completed GT depth (a perfect stereo network)",
+                                     "our stereo network", "OpenCV SGBM (no training)"]  # fmt: skip
+    assert gap.frame.loc["LiDAR (upper bound)", "AP3D@0.5 moderate R40"] == 80.0 + 20 + 1  # loose +20, R40 +1
+    assert gap.frame.loc["completed GT depth (a perfect stereo network)", "APBEV@0.7 moderate R40"] == 70.0 + 5 + 1
+    assert gap.frame.loc["our stereo network", "AP3D@0.7 moderate R40"] == pytest.approx(62.0)  # none-s0/s1: 61, 63
+    assert gap.frame.loc["our stereo network", "experiments"] == "none-s0 none-s1"
+    assert gap.frame.loc["OpenCV SGBM (no training)", "AP3D@0.5 moderate R11"] == 30.0
+    for key in ("table_iv", "table_v"):  # the ablation tables compare stereo networks: other clouds stay out
+        t = build_table(_table(key), exps)
+        names = set(t.frame["experiments"].str.cat(sep=" ").split())
+        assert not names & {"lidar-s0", "depth-s0", "sgbm-s0"} and "none-s0" in names
+    assert "clouds.source" in build_table(_table("table_iv"), exps).markdown
+    ii = build_table(_table("table_ii"), exps).frame  # Table II names the clouds in the row
+    assert "+ confidence (CG-Stereo), clouds: LiDAR (upper bound)" in ii.index
+
+
 def test_table_iv_depth_is_the_car_groups_whatever_the_first_group() -> None:
     car = stereo(0.05)
     ped = {"absrel": {"fg": 0.3}, "silog": {"fg": 0.6}, "group": "ped_cyc"}
@@ -158,7 +182,7 @@ def test_paper_rows_only_in_the_papers_setting() -> None:
 def test_write_report_tables_figures_and_skips(tmp_path: Path) -> None:
     exps = from_exp_show(exp_show())
     summary = write_report(exps, tmp_path / "report")
-    assert summary["tables"] == ["table_ii", "table_iii", "table_iv", "table_v"]
+    assert summary["tables"] == ["table_ii", "table_iii", "table_iv", "table_v", "table_gap"]
     assert summary["figures"] == ["fig5_confidence_car.png", "pr_Car.png"]
     for name in summary["figures"]:
         assert (tmp_path / "report" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -173,7 +197,7 @@ def test_write_report_tables_figures_and_skips(tmp_path: Path) -> None:
     bare = [Experiment("w", "workspace", params("none", 0), {"stereo.json": {"absrel": {"fg": 0.1}}})]
     summary = write_report(bare, tmp_path / "bare")
     assert summary["tables"] == ["table_iv"] and summary["figures"] == []
-    assert set(summary["skipped"]) == {"table_ii", "table_iii", "table_v", "fig5", "pr_curves"}
+    assert set(summary["skipped"]) == {"table_ii", "table_iii", "table_v", "table_gap", "fig5", "pr_curves"}
     assert "Skipped: no experiment has the metrics of table_ii" in (tmp_path / "bare" / "report.md").read_text()
 
 
