@@ -407,6 +407,7 @@ stages:
     params:
       - seed
       - fanout
+      - detector.sampling
       - detector.far_depth
       - detector.test_proposals
       - detector.score_threshold

@@ -199,6 +199,7 @@ clouds:
 detector:
   name: pointrcnn
   use_confidence: true
+  sampling: pointrcnn
   far_depth: 40.0
   sa_radii:
   - - 0.1

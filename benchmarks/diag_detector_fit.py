@@ -45,7 +45,7 @@ def report(rpn: Any, ds: CloudSet, ids: list[int], cfg: Any, det: DetectorConfig
     ious = []
     for i in ids:
         s = ds[i]
-        raw, inp = prepare_input(s["points"], cfg.num_points, cfg.use_confidence, rng, det.far_depth)
+        raw, inp = prepare_input(s["points"], cfg.num_points, cfg.use_confidence, rng, det.point_sampling())
         batch = collate([{"input": inp, "raw": raw, "boxes": s["boxes"], "box_class": s["box_class"]}])
         out, props = rpn_proposals(rpn, batch["points"], det.test_proposals)
         recall.add(s["boxes"], props[0]["boxes"].numpy())
@@ -110,7 +110,7 @@ def main() -> None:
             samples = []
             for i in rng.choice(ids, min(args.batch, len(ids)), replace=False):
                 s = train[int(i)]
-                raw, inp = prepare_input(s["points"], cfg.num_points, cfg.use_confidence, rng, det.far_depth)
+                raw, inp = prepare_input(s["points"], cfg.num_points, cfg.use_confidence, rng, det.point_sampling())
                 samples.append({"input": inp, "raw": raw, "boxes": s["boxes"], "box_class": s["box_class"]})
             loss = rpn_loss(rpn, collate(samples), cfg, targets, det.focal_alpha, det.focal_gamma)
             opt.zero_grad()

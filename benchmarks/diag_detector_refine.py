@@ -56,7 +56,7 @@ def roi_rows(model: torch.nn.Module, data: CloudSet, frames: list[int], det: Det
         s = data[i]
         rng = np.random.default_rng(derive_seed(seed, STREAM_DETECT, i))
         try:
-            raw, inp = prepare_input(s["points"], cfg.num_points, cfg.use_confidence, rng, det.far_depth)
+            raw, inp = prepare_input(s["points"], cfg.num_points, cfg.use_confidence, rng, det.point_sampling())
         except EmptyScopeError:  # no point in the area scope
             continue
         points, raw_t = torch.from_numpy(inp[None]), torch.from_numpy(raw[None])

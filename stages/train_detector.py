@@ -104,7 +104,7 @@ def train(group: str, params: dict[str, Any]) -> None:
     print_main(f"train_detector@{group}: {len(data)} train frames ({data.skipped} without points in scope left out, "
           f"{data.without_boxes} without GT boxes), GT database {len(db) if db else 0} objects "
           f"({time.perf_counter() - t0:.1f} s), channel 4 = {kind if cfg.use_confidence else 'unused'}")  # fmt: skip
-    augment = TrainingAugment(cfg, AugmentConfig.build(det, prof), db, det.far_depth)
+    augment = TrainingAugment(cfg, AugmentConfig.build(det, prof), db, det.point_sampling())
     targets = TargetConfig.build(det, prof)
     seed_everything(seed)
     model = PointRCNN(cfg)

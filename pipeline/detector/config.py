@@ -156,12 +156,35 @@ class PhaseConfig:
 # ---------------------------------------------------------------------------------------------------
 
 
+SAMPLING_RULES = ("pointrcnn", "half_far")
+
+
+@dataclass(frozen=True)
+class PointSampling:
+    """How a cloud is sampled to the network's fixed point count (``detector.sampling`` and
+    ``detector.far_depth``). ``pointrcnn``: every point at least ``far_depth`` m deep is kept and the
+    rest filled with nearer ones (PointRCNN's rule for LiDAR, at 40 m). ``half_far``: half of the points
+    from at least ``far_depth`` m deep and half from nearer, the side with too few points filled from the
+    other (the paper's rule for stereo clouds, Sec. IV: "half of the points that have depth larger than
+    20 m")."""
+
+    rule: str
+    far_depth: float  # m, rect-frame depth z
+
+    def __post_init__(self) -> None:
+        if self.rule not in SAMPLING_RULES:
+            raise ValueError(f"detector sampling must be one of {SAMPLING_RULES}, got {self.rule!r}")
+        if not self.far_depth > 0:
+            raise ValueError(f"detector far_depth must be > 0 m, got {self.far_depth}")
+
+
 @dataclass(frozen=True)
 class DetectorConfig(NetStructure):
     """Section ``detector``: the structure (:class:`NetStructure`) and the method constants."""
 
     name: str
-    far_depth: float  # m; input sampling keeps every point at least this deep
+    sampling: str  # input sampling rule: pointrcnn (keep every point beyond far_depth) | half_far (the paper's)
+    far_depth: float  # m; the depth that splits near from far points for the sampling rule
     focal_alpha: float
     focal_gamma: float
     targets: TargetParams
@@ -171,6 +194,10 @@ class DetectorConfig(NetStructure):
     score_threshold: float
     final_nms: float
     optim: OptimConfig
+
+    def point_sampling(self) -> PointSampling:
+        """How a cloud is sampled to ``num_points`` (training and detection alike)."""
+        return PointSampling(self.sampling, self.far_depth)
 
     def detect_config(self) -> DetectConfig:
         """The test-time settings."""

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.classes import SIMILAR_TYPE
-from pipeline.detector.config import AugmentConfig, DetectorNetConfig
+from pipeline.detector.config import AugmentConfig, DetectorNetConfig, PointSampling
 from pipeline.geometry.boxes import points_in_boxes, wrap_angle
 from pipeline.geometry.iou import box3d_overlap
 from pipeline.kitti.labels import Labels, columns_to_labels
@@ -44,21 +44,24 @@ def crop_to_scope(points: np.ndarray) -> np.ndarray:
     return points[ok]
 
 
-def sample_points(points: np.ndarray, num: int, rng: np.random.Generator, far_depth: float = 40.0) -> np.ndarray:
-    """PointRCNN's input sampling to exactly ``num`` points (indices into ``points``).
+def sample_points(points: np.ndarray, num: int, rng: np.random.Generator, sampling: PointSampling) -> np.ndarray:
+    """The input sampling to exactly ``num`` points (indices into ``points``, (M, >=3), rect frame, m).
 
-    More points: every point with depth z >= ``far_depth`` is kept, the rest filled by near points
-    drawn without replacement; when the far points alone exceed ``num`` (dense pseudo-LiDAR), a plain
-    random choice without replacement (OpenPCDet's fallback). Fewer: all points plus extra duplicates
-    drawn from the index list. The result is shuffled. An empty cloud is an error for the caller.
+    More points: by ``sampling.rule`` (:class:`PointSampling`), each side drawn without replacement;
+    under ``pointrcnn``, when the far points alone exceed ``num`` (dense pseudo-LiDAR), a plain random
+    choice without replacement (OpenPCDet's fallback). Fewer: all points plus extra duplicates drawn from
+    the index list. The result is shuffled. An empty cloud is an error for the caller.
     """
     n = len(points)
     if n == 0:
         raise ValueError("cannot sample points from an empty cloud")
     if n >= num:
-        far = np.flatnonzero(points[:, 2] >= far_depth)
-        near = np.flatnonzero(points[:, 2] < far_depth)
-        if len(far) > num:
+        far = np.flatnonzero(points[:, 2] >= sampling.far_depth)
+        near = np.flatnonzero(points[:, 2] < sampling.far_depth)
+        if sampling.rule == "half_far":
+            n_near = min(len(near), num - min(len(far), num // 2))
+            choice = np.concatenate([rng.choice(far, num - n_near, replace=False), rng.choice(near, n_near, replace=False)])
+        elif len(far) > num:
             choice = rng.choice(n, num, replace=False)
         else:
             choice = np.concatenate([far, rng.choice(near, num - len(far), replace=False)])
@@ -239,7 +242,7 @@ def global_augment(sample: dict[str, Any], cfg: AugmentConfig, rng: np.random.Ge
 
 
 def prepare_input(points: np.ndarray, num_points: int, use_confidence: bool, rng: np.random.Generator,
-                  far_depth: float = 40.0) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+                  sampling: PointSampling) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Crop to the area scope and sample ``num_points`` (:func:`sample_points`).
 
     Returns the sampled points (num_points, 4) float32 and the network input (num_points, 3 [+ 1])
@@ -250,17 +253,18 @@ def prepare_input(points: np.ndarray, num_points: int, use_confidence: bool, rng
     p = crop_to_scope(points)
     if len(p) == 0:
         raise EmptyScopeError("no point inside the detector's area scope")
-    raw = np.ascontiguousarray(p[sample_points(p, num_points, rng, far_depth)], np.float32)
+    raw = np.ascontiguousarray(p[sample_points(p, num_points, rng, sampling)], np.float32)
     if use_confidence:
         return raw, np.column_stack([raw[:, :3], raw[:, 3] - 0.5]).astype(np.float32)
     return raw, np.ascontiguousarray(raw[:, :3], np.float32)
 
 
 def channel_kind(path: str | Path) -> str:
-    """What the clouds' 4th channel holds: ``confidence`` (stereo clouds) or ``lidar:<channel>``."""
+    """What the clouds' 4th channel holds: ``confidence`` (clouds from a disparity map: the network's
+    confidence, 1 for completed GT depth, SGBM's match flag) or ``lidar:<channel>``."""
     attrs = StoreReader(path, CLOUDS).attrs
     source = attrs.get("source", "stereo")
-    return "confidence" if source == "stereo" else f"{source}:{attrs.get('lidar_channel')}"
+    return f"{source}:{attrs.get('lidar_channel')}" if source == "lidar" else "confidence"
 
 
 def check_channel(model_kind: str, use_confidence: bool, path: str | Path) -> None:
@@ -277,13 +281,14 @@ def check_channel(model_kind: str, use_confidence: bool, path: str | Path) -> No
 class TrainingAugment:
     """The ``augment`` hook of the training loop: GT sampling, global augmentation, input sampling."""
 
-    def __init__(self, net: DetectorNetConfig, aug: AugmentConfig, db: GTDatabase | None, far_depth: float) -> None:
-        self.net, self.aug, self.db, self.far_depth = net, aug, db, far_depth
+    def __init__(self, net: DetectorNetConfig, aug: AugmentConfig, db: GTDatabase | None,
+                 sampling: PointSampling) -> None:  # fmt: skip
+        self.net, self.aug, self.db, self.sampling = net, aug, db, sampling
 
     def __call__(self, sample: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
         s = sample
         if self.db is not None and self.aug.gt_sampling:
             s = gt_sample(s, self.db, self.aug, rng)
         s = global_augment(s, self.aug, rng)
-        raw, inp = prepare_input(s["points"], self.net.num_points, self.net.use_confidence, rng, self.far_depth)
+        raw, inp = prepare_input(s["points"], self.net.num_points, self.net.use_confidence, rng, self.sampling)
         return {"input": inp, "raw": raw, "boxes": s["boxes"], "box_class": s["box_class"]}

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from pipeline.detector.config import DetectConfig, DetectorConfig
+from pipeline.detector.config import DetectConfig, DetectorConfig, PointSampling
 from pipeline.detector.data import CloudSet, EmptyScopeError, check_channel, check_confidence, prepare_input
 from pipeline.detector.diagnostics import RecallCounter
 from pipeline.detector.model import PointRCNN, detect_batch
@@ -57,14 +57,14 @@ def _no_detections() -> dict[str, np.ndarray]:
     return {"boxes": np.zeros((0, 7)), "score": np.zeros(0), "cls": np.zeros(0, np.int64), "proposals": np.zeros((0, 7))}
 
 
-def detect_points(model: PointRCNN, points: np.ndarray, cfg: DetectConfig, far_depth: float,
+def detect_points(model: PointRCNN, points: np.ndarray, cfg: DetectConfig, sampling: PointSampling,
                   rng: np.random.Generator) -> dict[str, np.ndarray] | None:  # fmt: skip
     """One frame's detections from its (M, 4) cloud (rect frame, metres, 4th channel): ``boxes`` (K, 7),
     ``score`` (K,), ``cls`` (K,) class index, ``proposals`` (P, 7) the RPN's boxes; None when the cloud
     has no point in the area scope."""
     net = model.cfg
     try:
-        raw, inp = prepare_input(points, net.num_points, net.use_confidence, rng, far_depth)
+        raw, inp = prepare_input(points, net.num_points, net.use_confidence, rng, sampling)
     except EmptyScopeError:
         return None
     return detect_batch(model.rpn, model.rcnn, torch.from_numpy(inp[None]), torch.from_numpy(raw[None]), cfg,
@@ -101,7 +101,7 @@ def detect_store(model: PointRCNN, clouds: str | Path, frames: str | Path, out_d
                 if use_confidence:
                     check_confidence(sample["points"], fid, str(clouds))
                 rng = np.random.default_rng(derive_seed(seed, STREAM_DETECT, i))
-                found = detect_points(model, sample["points"], cfg, det.far_depth, rng)
+                found = detect_points(model, sample["points"], cfg, det.point_sampling(), rng)
                 if found is None:
                     empty += 1
                 r = _no_detections() if found is None else found

@@ -10,7 +10,10 @@ import pytest
 import torch
 
 from pipeline.detector.coder import BinLayout, decode, encode, one_hot_vector
+from pipeline.detector.config import PointSampling
 from pipeline.detector.data import global_augment, sample_points
+
+POINTRCNN = PointSampling("pointrcnn", 40.0)
 from pipeline.detector.losses import bin_regression_loss, sigmoid_focal_loss
 from pipeline.detector.proposals import nms_aligned, nms_aligned_reference, nms_rotated
 from pipeline.detector.roi import from_canonical_boxes, roi_pool, to_canonical_boxes, to_canonical_points
@@ -146,15 +149,35 @@ def test_roi_pool_first_points_cycled_and_empty() -> None:
 def test_sample_points_keeps_far_points() -> None:
     rng = np.random.default_rng(0)
     pts = np.column_stack([np.zeros(100), np.zeros(100), np.r_[np.full(10, 50.0), np.full(90, 10.0)]])
-    idx = sample_points(pts, 30, rng)
+    idx = sample_points(pts, 30, rng, POINTRCNN)
     assert len(idx) == 30 and len(set(idx.tolist())) == 30
     assert set(range(10)) <= set(idx.tolist())
-    few = sample_points(pts[:20], 30, rng)
+    few = sample_points(pts[:20], 30, rng, POINTRCNN)
     assert set(few.tolist()) == set(range(20)) and len(few) == 30
     far = np.column_stack([np.zeros(50), np.zeros(50), np.full(50, 60.0)])
-    assert len(set(sample_points(far, 30, rng).tolist())) == 30  # fallback: plain random choice
-    a = sample_points(pts, 30, np.random.default_rng(5))
-    assert np.array_equal(a, sample_points(pts, 30, np.random.default_rng(5)))  # seeded: deterministic
+    assert len(set(sample_points(far, 30, rng, POINTRCNN).tolist())) == 30  # fallback: plain random choice
+    a = sample_points(pts, 30, np.random.default_rng(5), POINTRCNN)
+    assert np.array_equal(a, sample_points(pts, 30, np.random.default_rng(5), POINTRCNN))  # seeded: deterministic
+
+
+def test_half_far_sampling_takes_half_of_the_points_beyond_the_split() -> None:
+    """The paper's rule: of 40 points from 60 near (10 m) and 40 far (25 m) ones at a 20 m split, 20 each;
+    a side with too few points gives all of them and the other side fills the rest."""
+    half = PointSampling("half_far", 20.0)
+    pts = np.column_stack([np.zeros(100), np.zeros(100), np.r_[np.full(60, 10.0), np.full(40, 25.0)]])
+    idx = sample_points(pts, 40, np.random.default_rng(0), half)
+    assert len(set(idx.tolist())) == 40 and (idx >= 60).sum() == 20
+    few_far = np.column_stack([np.zeros(100), np.zeros(100), np.r_[np.full(95, 10.0), np.full(5, 25.0)]])
+    idx = sample_points(few_far, 40, np.random.default_rng(0), half)
+    assert set(range(95, 100)) <= set(idx.tolist()) and len(set(idx.tolist())) == 40
+    few_near = np.column_stack([np.zeros(100), np.zeros(100), np.r_[np.full(7, 10.0), np.full(93, 25.0)]])
+    idx = sample_points(few_near, 40, np.random.default_rng(0), half)
+    assert set(range(7)) <= set(idx.tolist()) and (idx >= 7).sum() == 33
+    # more far points than the budget: PointRCNN's rule falls back to a plain random choice, half_far keeps 20
+    many_far = np.column_stack([np.zeros(100), np.zeros(100), np.r_[np.full(40, 10.0), np.full(60, 25.0)]])
+    assert (sample_points(many_far, 40, np.random.default_rng(1), half) >= 40).sum() == 20
+    with pytest.raises(ValueError, match="sampling must be one of"):
+        PointSampling("half", 20.0)
 
 
 def test_global_augment_keeps_points_in_boxes() -> None:
@@ -189,7 +212,7 @@ def test_use_confidence_switches_the_input_channel() -> None:
                            rng.random(300)]).astype(np.float32)  # fmt: skip
     small = dict(num_points=128, width=0.125, sa_npoints=(64, 32, 16, 8))
     for use in (True, False):
-        raw, inp = prepare_input(pts, 128, use, np.random.default_rng(1))
+        raw, inp = prepare_input(pts, 128, use, np.random.default_rng(1), POINTRCNN)
         assert raw.shape == (128, 4) and inp.shape == (128, 4 if use else 3)
         if use:
             assert np.allclose(inp[:, 3], raw[:, 3] - 0.5)
@@ -216,7 +239,7 @@ def test_rpn_and_rcnn_losses_and_detection_on_a_tiny_net() -> None:
                            rng.random(600)]).astype(np.float32)  # fmt: skip
     samples = []
     for boxes in (box, np.zeros((0, 7))):
-        raw, inp = prepare_input(pts, 256, True, rng)
+        raw, inp = prepare_input(pts, 256, True, rng, POINTRCNN)
         samples.append({"input": inp, "raw": raw, "boxes": boxes, "box_class": np.zeros(len(boxes), np.int64)})
     batch = collate(samples)
     losses = rpn_loss(model.rpn, batch, cfg, configs.targets())
@@ -249,7 +272,7 @@ def test_two_class_group_losses_and_detection() -> None:
     boxes = np.array([[1.7, 0.6, 0.8, 0.0, 1.6, 10.0, 0.0], [1.7, 0.6, 1.8, 3.0, 1.6, 12.0, 1.0]])
     pts = np.column_stack([rng.uniform(-4, 6, 800), rng.uniform(-0.1, 1.6, 800), rng.uniform(8, 14, 800),
                            rng.random(800)]).astype(np.float32)  # fmt: skip
-    raw, inp = prepare_input(pts, 256, True, rng)
+    raw, inp = prepare_input(pts, 256, True, rng, POINTRCNN)
     batch = collate([{"input": inp, "raw": raw, "boxes": boxes, "box_class": np.array([0, 1])}])
     losses = rpn_loss(model.rpn, batch, cfg, configs.targets())
     assert model.rpn(batch["points"])["cls"].shape == (1, 256, 2) and torch.isfinite(losses["total"])
@@ -270,13 +293,13 @@ def test_an_empty_scope_is_its_own_error_type_and_crosses_a_process_boundary() -
 
     outside = np.array([[0.0, 0.0, -5.0, 0.5], [50.0, 1.0, 10.0, 0.5]], np.float32)  # behind / beside the scope
     with pytest.raises(EmptyScopeError, match="no point inside"):
-        prepare_input(outside, 64, True, np.random.default_rng(0))
+        prepare_input(outside, 64, True, np.random.default_rng(0), POINTRCNN)
     err = pickle.loads(pickle.dumps(EmptyScopeError("frame 000001: no point inside")))
     assert type(err) is EmptyScopeError and str(err) == "frame 000001: no point inside"
     assert isinstance(err, DetectorInputError) and isinstance(err, ValueError)
     model = PointRCNN(configs.net(num_points=64, width=0.125, sa_npoints=(32, 16, 8, 4), roi_points=16,
                                   rcnn_npoints=(8, 4), rcnn_nsample=8)).eval()  # fmt: skip
-    assert detect_points(model, outside, configs.detect(), 40.0, np.random.default_rng(0)) is None
+    assert detect_points(model, outside, configs.detect(), POINTRCNN, np.random.default_rng(0)) is None
     with pytest.raises(IndexError):  # any other error (here: a cloud without its 4th channel) still propagates
-        detect_points(model, np.zeros((5, 3), np.float32) + [0.0, 1.0, 10.0], configs.detect(), 40.0,
+        detect_points(model, np.zeros((5, 3), np.float32) + [0.0, 1.0, 10.0], configs.detect(), POINTRCNN,
                       np.random.default_rng(0))
