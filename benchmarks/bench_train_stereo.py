@@ -4,7 +4,8 @@ projects the configured schedule.
     python benchmarks/bench_train_stereo.py                     # after dvc repro (needs the stores)
     python benchmarks/bench_train_stereo.py --threads 1 2 --group car
 
-Runs the stage's own training code (``stages.train_stereo.train``) twice per thread count on the
+Runs the library's training run (:func:`pipeline.stereo.training.train_stereo`, built from the params
+as stage ``train_stereo`` builds it: :mod:`pipeline.stereo.config`) twice per thread count on the
 current params: one epoch of the single-decoder network (what a split model trains during its
 ``profile.stereo.shared_epochs``) and one epoch of the split network, each with its per-epoch
 validation. Weights, checkpoints and logs go to a temporary folder, so nothing under ``data/`` is
@@ -24,9 +25,10 @@ from typing import Any
 
 import torch
 
+from pipeline.stereo.config import StereoConfig, StereoTrainConfig
+from pipeline.stereo.training import StereoValidation, train_stereo
 from pipeline.store import FRAMES, StoreReader
-from stages.config import PathsConfig, ProfileConfig, load_section, read_params
-from stages.train_stereo import train
+from stages.config import PathsConfig, StereoEvalConfig, load_section, read_class_group, read_params
 
 
 def time_epoch(params: dict[str, Any], group: str, split: bool, work: Path) -> float:
@@ -34,11 +36,21 @@ def time_epoch(params: dict[str, Any], group: str, split: bool, work: Path) -> f
     p = copy.deepcopy(params)
     p["stereo"]["model"]["split"] = split
     p["profile"]["stereo"].update({"epochs": 1, "shared_epochs": 0, "nproc": 1})
-    tag = "split" if split else "single"
-    for key in ("stereo_models", "checkpoints_dir", "logs_dir"):
-        p["paths"][key] = str(work / tag / key)
+    paths = load_section(p, "paths", PathsConfig)
+    tcfg = load_section(p, "profile.stereo", StereoTrainConfig)
+    stereo = load_section(p, "stereo", StereoConfig)
+    ev = load_section(p, "stereo_eval", StereoEvalConfig)
+    tag = work / ("split" if split else "single")
     start = time.perf_counter()
-    train(group, p)
+    train_stereo(stereo.net_config(tcfg), tcfg.schedule(int(p["seed"])), stereo.loss_function(tcfg),
+                 frames=paths.frames, depth_gt=paths.depth_gt, masks_gt=paths.masks_gt,
+                 classes=read_class_group(p, group),
+                 validation=StereoValidation(frames=tcfg.val_frames, far_depth=ev.far_depth, d1_abs_px=ev.d1_abs_px,
+                                             d1_rel=ev.d1_rel, level_frames=tcfg.level_diagnostic_frames),
+                 crop=(tcfg.crop[0], tcfg.crop[1]), swap_flip=tcfg.swap_flip, device=tcfg.device, shared_epochs=0,
+                 checkpoint_dir=tag / "checkpoints", log_dir=tag / "logs", model_path=tag / f"{group}.pt",
+                 run_key={"benchmark": tag.name}, meta={"group": group},
+                 init_checkpoint=stereo.init_checkpoint, sync_split_decoders=stereo.sync_split_decoders)  # fmt: skip
     return time.perf_counter() - start
 
 
@@ -50,7 +62,7 @@ def main() -> None:
     args = ap.parse_args()
     params = read_params(args.params)
     paths = load_section(params, "paths", PathsConfig)
-    tcfg = load_section(params, "profile", ProfileConfig).stereo
+    tcfg = load_section(params, "profile.stereo", StereoTrainConfig)
     n_train = len(StoreReader(paths.frames, FRAMES).split("train"))
     steps = n_train // tcfg.batch_size
     split_model = bool(params["stereo"]["model"]["split"])

@@ -65,6 +65,7 @@ from pipeline.detector.data import prepare_input
 from pipeline.detector.model import PointRCNN, RCNNPhase, collate, detect_batch, rcnn_loss, rpn_loss
 from pipeline.masks.segment import seg_loss
 from pipeline.masks.segnet import SegNet, SegNetConfig
+from pipeline.stereo.config import StereoConfig, StereoLossConfig, StereoModelConfig, StereoTrainConfig
 from pipeline.stereo.images import pad_to_multiple
 from pipeline.stereo.inference import synchronize
 from pipeline.stereo.losses import stereo_loss
@@ -120,14 +121,11 @@ def compose_params(overrides: list[str]) -> dict[str, Any]:
 
 
 def stereo_config(params: dict[str, Any]) -> StereoNetConfig:
-    """The stereo network of ``profile.stereo`` and ``stereo.model`` (stages/train_stereo.py's net_config)."""
-    prof, model = params["profile"]["stereo"], params["stereo"]["model"]
-    first, levels = prof["first_level"], prof["levels"]
-    corr = model["corr_range"][first : None if levels is None else first + levels]
-    return StereoNetConfig(width=prof["width"], split=model["split"], corr_range=tuple(corr),
-                           tree_levels=tuple(prof["tree_levels"]), decoder_channels=prof["decoder_channels"],
-                           confidence=model["confidence"], fuse_embeddings=model["fuse_embeddings"],
-                           first_level=first)  # fmt: skip
+    """The stereo network of ``profile.stereo`` and ``stereo.model`` (:meth:`StereoConfig.net_config`)."""
+    st = params["stereo"]
+    stereo = StereoConfig(name=st["name"], model=StereoModelConfig(**st["model"]), loss=StereoLossConfig(**st["loss"]),
+                          init_checkpoint=st["init_checkpoint"], sync_split_decoders=st["sync_split_decoders"])  # fmt: skip
+    return stereo.net_config(StereoTrainConfig(**params["profile"]["stereo"]))
 
 
 def seg_config(params: dict[str, Any]) -> SegNetConfig:

@@ -8,9 +8,11 @@ Each knob is declared once. A section that belongs to one library domain has the
 its schema: ``data.synth`` is :class:`pipeline.synth.config.SynthConfig`, ``clouds`` is
 :class:`pipeline.clouds.build.CloudsConfig`, ``detector`` and ``profile.detector`` are
 :class:`pipeline.detector.config.DetectorConfig` and :class:`~pipeline.detector.config.DetectorTrainConfig`
-(loaded on their own by the detector stages),
+(loaded on their own by the detector stages), ``stereo`` and ``profile.stereo`` are
+:class:`pipeline.stereo.config.StereoConfig` and :class:`~pipeline.stereo.config.StereoTrainConfig`
+(loaded on their own by the stereo stages),
 ``fanout`` is :class:`pipeline.shards.FanoutConfig`. This module holds the loaders and the schemas of the
-cross-cutting sections (paths, data, profile, stereo, masks, ...). Class groups are looked up through
+cross-cutting sections (paths, data, profile, masks, ...). Class groups are looked up through
 :func:`read_class_group` (:mod:`pipeline.classes`).
 """
 
@@ -67,37 +69,6 @@ class DataConfig:
 
 
 @dataclass(frozen=True)
-class StereoTrainConfig:
-    """Network size and training schedule of the stereo models (``profile.stereo``)."""
-
-    width: float
-    tree_levels: list[int]
-    decoder_channels: int
-    epochs: int
-    batch_size: int
-    lr: float
-    milestones: list[int]
-    gamma: float
-    crop: list[int]
-    swap_flip: bool
-    grad_clip: float | None
-    ema_decay: float | None
-    checkpoint_every: int
-    log_every: int
-    num_workers: int
-    val_frames: int
-    nproc: int
-    device: str
-    warmup_steps: int  # linear LR warm-up (steps); with lr_schedule "cosine" a per-step schedule
-    lr_schedule: str  # "step": x gamma at epoch milestones | "cosine": to 0 over the run
-    level_diagnostic_frames: int  # val frames of the per-level EPE diagnostic (0: off)
-    levels: int | None  # pyramid levels decoded from first_level on (None: down to the finest)
-    first_level: int  # coarse pyramid levels not decoded (0: from stride 64, as published; 1: from 32)
-    shared_epochs: int  # of epochs: first trained with one decoder, which then starts both split
-    # decoders (the paper starts both from one pretrained HD3); 0: split from the start
-
-
-@dataclass(frozen=True)
 class SegTrainConfig:
     """Network size and training schedule of the segmentation network (``profile.seg``)."""
 
@@ -126,38 +97,13 @@ class ProfileConfig:
     workers: int
     shard_mb: int
     stereo_groups: list[str]
-    stereo: StereoTrainConfig
+    # the stereo network's size and schedule: schema pipeline.stereo.config.StereoTrainConfig, loaded by the
+    # stereo stages (load_section(params, "profile.stereo", ...)), so the other stages do not import it
+    stereo: dict[str, Any]
     seg: SegTrainConfig
     # the detector's sizes and schedule: schema pipeline.detector.config.DetectorTrainConfig, loaded by the
     # detector stages (load_section(params, "profile.detector", ...)), so the other stages do not import it
     detector: dict[str, Any]
-
-
-@dataclass(frozen=True)
-class StereoModelConfig:
-    split: bool
-    confidence: str
-    corr_range: list[int]
-    fuse_embeddings: bool
-
-
-@dataclass(frozen=True)
-class StereoLossConfig:
-    lambda_fg: float | None
-    alpha: float
-    level_weights: list[float]
-    pc_beta: float
-    decomposition: str
-    fg_depth_weight: float  # L_fg weights its pixels by depth ** p (pipeline.stereo.losses.depth_weights)
-
-
-@dataclass(frozen=True)
-class StereoConfig:
-    name: str
-    model: StereoModelConfig
-    loss: StereoLossConfig
-    init_checkpoint: str | None
-    sync_split_decoders: bool  # start both split decoder chains from the same weights (paper)
 
 
 @dataclass(frozen=True)

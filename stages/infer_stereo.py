@@ -31,6 +31,7 @@ from pipeline.eval.stereo_baselines import SgbmSettings
 from pipeline.jsonio import write_json
 from pipeline.progress import summary_line
 from pipeline.shards import FanoutConfig
+from pipeline.stereo.config import StereoTrainConfig
 from pipeline.stereo.run import (
     eval_settings,
     infer_shard,
@@ -63,7 +64,7 @@ def run_shard(params: dict[str, Any], shard: int) -> None:
     groups = {g: read_class_group(params, g) for g in profile.stereo_groups}
     models = {g: Path(paths.stereo_models) / f"{g}.pt" for g in groups}
     ranges = infer_shard(models, groups, paths.frames, masks.store, paths.disparity_dir, splits, shard, fanout.count,
-                         device=profile.stereo.device, shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
+                         device=load_section(params, "profile.stereo", StereoTrainConfig).device, shard_bytes=profile.shard_mb * 2**20)  # fmt: skip
     print(
         f"infer_stereo shard {shard} of {fanout.count}: "
         + ", ".join(f"{s} frames {r.start}..{r.stop - 1}" if len(r) else f"{s} none" for s, r in ranges.items())
@@ -84,7 +85,7 @@ def merge(params: dict[str, Any]) -> None:
         paths.disparity_dir, fanout.shards, groups, paths.frames, paths.depth_gt, paths.masks_gt, splits,
         Path(paths.plots_dir) / "stereo", gt_kind=ev.gt, far_depth=ev.far_depth, bin_width=ev.confidence_bin,
         d1_abs_px=ev.d1_abs_px, d1_rel=ev.d1_rel, bands=ev.distance_bands,
-        sgbm=SgbmSettings(**dataclasses.asdict(ev.sgbm)), device=profile.stereo.device,
+        sgbm=SgbmSettings(**dataclasses.asdict(ev.sgbm)), device=load_section(params, "profile.stereo", StereoTrainConfig).device,
         shard_bytes=profile.shard_mb * 2**20,
     )  # fmt: skip
     first = profile.stereo_groups[0]

@@ -20,16 +20,13 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from pipeline.stereo.model import StereoNetConfig
-from pipeline.stereo.training import LossFn, StereoValidation, make_loss, train_stereo
-from pipeline.train import TrainSchedule, run_maybe_distributed
+from pipeline.stereo.config import StereoConfig, StereoTrainConfig
+from pipeline.stereo.training import StereoValidation, train_stereo
+from pipeline.train import run_maybe_distributed
 from stages.config import (
     ParamsError,
     PathsConfig,
-    ProfileConfig,
-    StereoConfig,
     StereoEvalConfig,
-    StereoTrainConfig,
     load_section,
     read_class_group,
     read_params,
@@ -38,66 +35,19 @@ from stages.config import (
 )
 
 
-def decoded_levels(train: StereoTrainConfig) -> slice:
-    """The pyramid levels the network decodes, as a slice of the per-level lists of the stereo group
-    (``corr_range``, ``level_weights``): ``first_level`` skips coarse levels, ``levels`` keeps that
-    many from there (None: down to the finest)."""
-    stop = None if train.levels is None else train.first_level + train.levels
-    return slice(train.first_level, stop)
-
-
-def net_config(stereo: StereoConfig, train: StereoTrainConfig) -> StereoNetConfig:
-    """The network: structure from the stereo group, size from the profile (``profile.stereo``): its
-    ``first_level`` and ``levels`` pick the decoded levels of ``stereo.model.corr_range``, e.g. 5 of the
-    published 6 for a stride-4 output at half the training cost."""
-    return StereoNetConfig(
-        width=train.width, split=stereo.model.split, corr_range=tuple(stereo.model.corr_range[decoded_levels(train)]),
-        tree_levels=tuple(train.tree_levels), decoder_channels=train.decoder_channels,
-        confidence=stereo.model.confidence,  # type: ignore[arg-type]
-        fuse_embeddings=stereo.model.fuse_embeddings, first_level=train.first_level,
-    )  # fmt: skip
-
-
-def loss_function(stereo: StereoConfig, train: StereoTrainConfig) -> LossFn:
-    """The training loss of the stereo group, with the level weights of the decoded levels."""
-    loss = stereo.loss
-    return make_loss(level_weights=loss.level_weights[decoded_levels(train)], lambda_fg=loss.lambda_fg,
-                     alpha=loss.alpha, pc_beta=loss.pc_beta, decomposition=loss.decomposition,
-                     fg_depth_weight=loss.fg_depth_weight)  # fmt: skip
-
-
-def schedule(tcfg: StereoTrainConfig, seed: int) -> TrainSchedule:
-    """The whole run's schedule (``profile.stereo``); each phase takes its share of the epochs."""
-    return TrainSchedule(
-        epochs=tcfg.epochs, batch_size=tcfg.batch_size, lr=tcfg.lr, milestones=tuple(tcfg.milestones),
-        gamma=tcfg.gamma, checkpoint_every=tcfg.checkpoint_every, log_every=tcfg.log_every,
-        num_workers=tcfg.num_workers, seed=seed, grad_clip=tcfg.grad_clip, ema_decay=tcfg.ema_decay,
-        drop_last=True, warmup_steps=tcfg.warmup_steps, lr_schedule=tcfg.lr_schedule,
-    )  # fmt: skip
-
-
-def phase_epochs(config: StereoNetConfig, tcfg: StereoTrainConfig) -> tuple[int, int]:
-    """(shared, split) epochs: a split model trains its first ``shared_epochs`` with one decoder; a
-    single-decoder model trains all ``epochs`` in one phase (it is all shared)."""
-    shared = tcfg.shared_epochs if config.split else 0
-    if not 0 <= shared < tcfg.epochs:
-        raise ParamsError(f"params key 'profile.stereo.shared_epochs' must be in 0..{tcfg.epochs - 1} "
-                          f"(profile.stereo.epochs - 1), got {tcfg.shared_epochs}")  # fmt: skip
-    return shared, tcfg.epochs - shared
-
-
 def train(group: str, params: dict[str, Any]) -> None:
     paths = load_section(params, "paths", PathsConfig)
-    profile = load_section(params, "profile", ProfileConfig)
+    tcfg = load_section(params, "profile.stereo", StereoTrainConfig)
     stereo = load_section(params, "stereo", StereoConfig)
     ev = load_section(params, "stereo_eval", StereoEvalConfig)
     classes = read_class_group(params, group)
     seed = read_seed(params)
-    tcfg = profile.stereo
-    config = net_config(stereo, tcfg)
-    shared_epochs, _ = phase_epochs(config, tcfg)
+    try:
+        shared_epochs, _ = stereo.phase_epochs(tcfg)
+    except ValueError as err:
+        raise ParamsError(str(err)) from None
     train_stereo(
-        config, schedule(tcfg, seed), loss_function(stereo, tcfg),
+        stereo.net_config(tcfg), tcfg.schedule(seed), stereo.loss_function(tcfg),
         frames=paths.frames, depth_gt=paths.depth_gt, masks_gt=paths.masks_gt, classes=classes,
         validation=StereoValidation(frames=tcfg.val_frames, far_depth=ev.far_depth, d1_abs_px=ev.d1_abs_px,
                                     d1_rel=ev.d1_rel, level_frames=tcfg.level_diagnostic_frames),
@@ -116,8 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--group", required=True, help="class group (a key of params class_groups)")
     args = parser.parse_args(argv)
     params = read_params(args.params)
-    profile = load_section(params, "profile", ProfileConfig)
-    return run_maybe_distributed(profile.stereo.nproc, lambda: train(args.group, params))
+    nproc = load_section(params, "profile.stereo", StereoTrainConfig).nproc
+    return run_maybe_distributed(nproc, lambda: train(args.group, params))
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ from pipeline.detector.config import (
     TargetConfig,
 )
 from pipeline.shards import FanoutConfig
+from pipeline.stereo.config import StereoConfig, StereoTrainConfig
 from stages.compose_params import compose
 from stages.config import (
     DataConfig,
@@ -40,7 +41,6 @@ from stages.config import (
     PathsConfig,
     ProfileConfig,
     SegmentConfig,
-    StereoConfig,
     StereoEvalConfig,
     load_section,
 )
@@ -52,13 +52,14 @@ ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 
 # The schema of each params section (dotted key). A section typed as a plain mapping in its parent's
-# schema (profile.detector in ProfileConfig) has its own entry; a mapping type elsewhere
+# schema (profile.detector and profile.stereo in ProfileConfig) has its own entry; a mapping type elsewhere
 # (class_groups, masks.class_map) is a leaf whose keys are data, not knobs.
 SCHEMAS: dict[str, Any] = {
     "seed": int,
     "data": DataConfig,
     "profile": ProfileConfig,
     "profile.detector": DetectorTrainConfig,
+    "profile.stereo": StereoTrainConfig,
     "stereo": StereoConfig,
     "masks": MasksConfig,
     "clouds": CloudsConfig,

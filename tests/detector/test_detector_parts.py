@@ -12,14 +12,14 @@ import torch
 from pipeline.detector.coder import BinLayout, decode, encode, one_hot_vector
 from pipeline.detector.config import PointSampling
 from pipeline.detector.data import global_augment, sample_points
-
-POINTRCNN = PointSampling("pointrcnn", 40.0)
 from pipeline.detector.losses import bin_regression_loss, sigmoid_focal_loss
 from pipeline.detector.proposals import nms_aligned, nms_aligned_reference, nms_rotated
 from pipeline.detector.roi import from_canonical_boxes, roi_pool, to_canonical_boxes, to_canonical_points
 from pipeline.detector.targets import rpn_point_labels
 from pipeline.geometry.boxes import corners_3d
 from tests.detector import configs
+
+POINTRCNN = PointSampling("pointrcnn", 40.0)
 
 RPN_LAYOUT = BinLayout(3.0, 0.5, 12)
 RCNN_LAYOUT = BinLayout(1.5, 0.5, 9, fine_heading=True)

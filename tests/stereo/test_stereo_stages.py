@@ -15,12 +15,12 @@ import yaml
 import pipeline.stereo.run as stereo_run
 import stages.infer_stereo as infer_stage
 from pipeline.stereo import HD3Stereo
+from pipeline.stereo.config import StereoConfig, StereoTrainConfig
 from pipeline.stereo.persist import save_stereo_model
 from pipeline.train import seed_everything
 from stages import depth_gt, ingest, mask_gt, synthesize
 from stages.compose_params import compose
-from stages.config import StereoConfig, StereoTrainConfig, load_section
-from stages.train_stereo import net_config
+from stages.config import load_section
 
 # the integration tier; the module fixture is built once: its tests share one xdist worker (--dist loadgroup)
 pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("stereo_stages")]
@@ -42,7 +42,7 @@ def project(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
         params = yaml.safe_load(params_file.read_text())
         seed_everything(0)
         stereo = load_section(params, "stereo", StereoConfig)
-        config = net_config(stereo, load_section(params, "profile.stereo", StereoTrainConfig))
+        config = stereo.net_config(load_section(params, "profile.stereo", StereoTrainConfig))
         save_stereo_model(Path(params["paths"]["stereo_models"]) / "car.pt", HD3Stereo(config), config, {})
         yield root
     finally:

@@ -14,13 +14,13 @@ import torch
 import yaml
 
 from pipeline.stereo import HD3Stereo
+from pipeline.stereo.config import StereoConfig, StereoTrainConfig
 from pipeline.stereo.images import normalize_images
 from pipeline.stereo.training import EpochReporter, make_loss
 from pipeline.train import TrainSchedule, fit, seed_everything
 from pipeline.train.loop import StepInfo
 from stages.compose_params import compose
-from stages.config import StereoConfig, StereoTrainConfig, load_section
-from stages.train_stereo import decoded_levels, loss_function, net_config
+from stages.config import load_section
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -44,12 +44,12 @@ def test_a_few_tiny_steps_lower_the_val_loss(tmp_path: Path) -> None:
     tcfg = load_section(params, "profile.stereo", StereoTrainConfig)
     stereo = load_section(params, "stereo", StereoConfig)
     seed_everything(0)
-    model = HD3Stereo(net_config(stereo, tcfg))
+    model = HD3Stereo(stereo.net_config(tcfg))
     rng = np.random.default_rng(0)
     train = [_sample(rng) for _ in range(4)]
     val = torch.utils.data.default_collate([_sample(np.random.default_rng(99)) for _ in range(2)])
     loss = stereo.loss
-    loss_fn = make_loss(level_weights=loss.level_weights[decoded_levels(tcfg)], lambda_fg=loss.lambda_fg,
+    loss_fn = make_loss(level_weights=loss.level_weights[tcfg.decoded_levels()], lambda_fg=loss.lambda_fg,
                         alpha=loss.alpha, pc_beta=loss.pc_beta, decomposition=loss.decomposition,
                         fg_depth_weight=loss.fg_depth_weight)  # fmt: skip
 
@@ -70,11 +70,11 @@ def test_first_level_and_levels_pick_the_decoded_levels_of_the_stereo_group() ->
                  "stereo.model.corr_range=[1,2,3,4,5,6]"]  # fmt: skip
     params = yaml.safe_load(compose(overrides, conf_dir=ROOT / "conf"))
     tcfg = load_section(params, "profile.stereo", StereoTrainConfig)
-    assert [1, 2, 3, 4, 5, 6][decoded_levels(tcfg)] == [2, 3, 4]
-    config = net_config(load_section(params, "stereo", StereoConfig), tcfg)
+    assert [1, 2, 3, 4, 5, 6][tcfg.decoded_levels()] == [2, 3, 4]
+    config = load_section(params, "stereo", StereoConfig).net_config(tcfg)
     assert config.first_level == 1 and config.corr_range == (2, 3, 4) and config.output_stride == 8
     params["profile"]["stereo"]["levels"] = None  # down to the finest level
-    assert [1, 2, 3, 4, 5, 6][decoded_levels(load_section(params, "profile.stereo", StereoTrainConfig))] == [2, 3, 4, 5, 6]
+    assert [1, 2, 3, 4, 5, 6][load_section(params, "profile.stereo", StereoTrainConfig).decoded_levels()] == [2, 3, 4, 5, 6]
 
 
 def test_warmup_and_cosine_lr_factors() -> None:
@@ -152,13 +152,13 @@ def test_make_loss_reads_the_foreground_depth_weight() -> None:
     stereo = load_section(params, "stereo", StereoConfig)
     assert stereo.loss.fg_depth_weight == 0.5  # the default split group's choice
     seed_everything(0)
-    model = HD3Stereo(net_config(stereo, tcfg)).eval()
+    model = HD3Stereo(stereo.net_config(tcfg)).eval()
     batch = torch.utils.data.default_collate([_sample(np.random.default_rng(3)) for _ in range(2)])
     batch["disparity"][..., 32:, :] = 12.0  # two depths inside the foreground
     terms = {}
     for p in (0.0, 0.5):
         variant = replace(stereo, loss=replace(stereo.loss, fg_depth_weight=p))
         with torch.no_grad():
-            terms[p] = loss_function(variant, tcfg)(model, batch)  # the stage's loss of the stereo group
+            terms[p] = variant.loss_function(tcfg)(model, batch)  # the stage's loss of the stereo group
     torch.testing.assert_close(terms[0.0]["bg"], terms[0.5]["bg"])
     assert abs(float(terms[0.0]["fg"] - terms[0.5]["fg"])) > 1e-5
