@@ -29,11 +29,11 @@ TABLE_III = {
 
 # Table IV: ablation on KITTI val; foreground absRel / SILog, car moderate AP3D / APBEV at 0.7 IoU
 TABLE_IV = {
-    "HD3 baseline (paper)": {"fg absRel": 0.047, "fg SILog": 0.126, "AP3D@0.7 moderate": 52.48,
+    "HD3 baseline (paper)": {"fg>20m absRel": 0.047, "fg>20m SILog": 0.126, "AP3D@0.7 moderate": 52.48,
                              "APBEV@0.7 moderate": 67.84},
-    "+ split depth (paper)": {"fg absRel": 0.033, "fg SILog": 0.112, "AP3D@0.7 moderate": 54.29,
+    "+ split depth (paper)": {"fg>20m absRel": 0.033, "fg>20m SILog": 0.112, "AP3D@0.7 moderate": 54.29,
                               "APBEV@0.7 moderate": 69.15},
-    "+ L_pc (paper)": {"fg absRel": 0.027, "fg SILog": 0.112, "AP3D@0.7 moderate": 56.56, "APBEV@0.7 moderate": 69.44},
+    "+ L_pc (paper)": {"fg>20m absRel": 0.027, "fg>20m SILog": 0.112, "AP3D@0.7 moderate": 56.56, "APBEV@0.7 moderate": 69.44},
     "+ confidence (paper)": {"AP3D@0.7 moderate": 57.58, "APBEV@0.7 moderate": 71.17},
 }  # fmt: skip
 

@@ -4,8 +4,9 @@ spread over the seeds of that row, and the experiments and params behind every r
 AP columns (percent) read ``detection.json`` of stage evaluate (:func:`pipeline.eval.kitti.evaluate`'s
 ``ap[class][strict|loose][bbox|bev|3d|aos][R11|R40][easy|moderate|hard]``): for cars 0.7 IoU is the
 ``strict`` setting and 0.5 the ``loose`` one; for pedestrians and cyclists the paper's 0.5 is ``strict``.
-Depth columns read ``stereo.json`` of stage infer_stereo (``absrel.fg``, ``silog.fg``: every foreground
-pixel with ground truth). A missing metrics file or key leaves the cell empty; a table with no value at
+Depth columns read ``stereo.json`` of stage infer_stereo (``absrel.fg_far``, ``silog.fg_far``: the
+paper's measure, foreground pixels with ground truth beyond ``stereo_eval.far_depth``, 20 m; ``absrel.fg``,
+``silog.fg``: every foreground pixel with ground truth). A missing metrics file or key leaves the cell empty; a table with no value at
 all is skipped, saying why.
 """
 
@@ -78,7 +79,8 @@ def car_stereo(exp: Experiment) -> Any:
 
 def _depth_and_car_moderate(exp: Experiment) -> dict[str, float | None]:
     stereo = car_stereo(exp)
-    return {"fg absRel": _get(stereo, "absrel", "fg"), "fg SILog": _get(stereo, "silog", "fg"),
+    return {"fg>20m absRel": _get(stereo, "absrel", "fg_far"), "fg>20m SILog": _get(stereo, "silog", "fg_far"),
+            "fg absRel": _get(stereo, "absrel", "fg"), "fg SILog": _get(stereo, "silog", "fg"),
             **_car_moderate(exp)}  # fmt: skip
 
 
@@ -204,7 +206,8 @@ TABLES = (
     TableSpec("table_iv", "Table IV: ablation, foreground depth and car moderate AP at 0.7 IoU (R11), val",
               _cols(_depth_and_car_moderate), _depth_and_car_moderate, ablation_label, paper.TABLE_IV,
               note="rows from params: stereo.model.split, stereo.loss.alpha > 0 (L_pc), detector.use_confidence; "
-                   "absRel / SILog over every foreground pixel with LiDAR ground truth",
+                   "fg>20m absRel / SILog: the paper's measure, foreground pixels with LiDAR ground truth beyond "
+                   "20 m (stereo_eval.far_depth); fg absRel / SILog: every foreground pixel with LiDAR ground truth",
               select=ablation_experiments, order=tuple(ABLATION_ROWS.values())),
     TableSpec("table_v", "Table V: estimated vs labelled masks, car moderate AP at 0.7 IoU (R11), val",
               _cols(_car_moderate), _car_moderate, masks_label, paper.TABLE_V, note="rows from params: masks.name",

@@ -40,7 +40,8 @@ def stereo(absrel: float) -> dict[str, Any]:
     bins = [{"confidence_lo": i / 20, "confidence_hi": (i + 1) / 20, "pixels": 10 * i, "error_q1": 1.0,
              "error_median": 2.0 + i / 10, "error_q3": 4.0} for i in range(20)]  # fmt: skip
     bins[0].update(pixels=0, error_q1=None, error_median=None, error_q3=None)
-    car = {"absrel": {"fg": absrel}, "silog": {"fg": 2 * absrel}, "group": "car", "confidence": {"bins": bins}}
+    car = {"absrel": {"fg": absrel, "fg_far": 3 * absrel}, "silog": {"fg": 2 * absrel, "fg_far": 4 * absrel},
+           "group": "car", "confidence": {"bins": bins}}
     return {**car, "groups": {"car": car}}
 
 
@@ -92,11 +93,12 @@ def test_ablation_rows_pool_seeds_with_mean_and_spread() -> None:
     assert row["AP3D@0.7 moderate"] == pytest.approx(59.0) and row["AP3D@0.7 moderate sd"] == pytest.approx(math.sqrt(2))
     assert row["APBEV@0.7 moderate"] == pytest.approx(64.0)  # bev: +5
     assert row["fg absRel"] == pytest.approx(0.055) and row["n seeds"] == 2
+    assert row["fg>20m absRel"] == pytest.approx(0.165) and row["fg>20m SILog"] == pytest.approx(0.22)
     assert row["experiments"] == "split_depth_pc-s0 split_depth_pc-s1" and row["seeds"] == "0 1"
     assert "detector.use_confidence=False" in row["params"] and "seed" not in row["params"]
     assert (frame["source"] == "ours").all()  # synthetic data: no paper rows
     md = build_table(_table("table_iv"), exps).markdown
-    assert "| + L_pc | 0.055 ± 0.007 | 0.110 ± 0.014 | 59.00 ± 1.41 | 64.00 ± 1.41 | 0 1 |" in md
+    assert "| + L_pc | 0.165 ± 0.021 | 0.220 ± 0.028 | 0.055 ± 0.007 | 0.110 ± 0.014 | 59.00 ± 1.41 | 64.00 ± 1.41 | 0 1 |" in md
     assert "left out: the setting is not the paper's" in md
 
 
@@ -175,6 +177,8 @@ def test_paper_rows_only_in_the_papers_setting() -> None:
     paper = frame[frame["source"] == "paper"]
     assert paper.loc["HD3 baseline (paper)", "AP3D@0.7 moderate"] == 52.48
     assert math.isnan(paper.loc["+ confidence (paper)", "fg absRel"])
+    # the paper's depth columns are foreground beyond 20 m; its all-foreground measure is not published
+    assert paper.loc["+ L_pc (paper)", "fg>20m absRel"] == 0.027 and math.isnan(paper.loc["+ L_pc (paper)", "fg absRel"])
     t2 = build_table(_table("table_ii"), exps).frame
     assert t2.loc["CG-Stereo (paper)", "APBEV@0.7 moderate"] == 68.69
 
