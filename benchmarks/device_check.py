@@ -60,7 +60,7 @@ import torch.multiprocessing as mp
 import yaml
 from torch import nn
 
-from pipeline.detector.config import DetectConfig, DetectorNetConfig, ProposalConfig, TargetConfig
+from pipeline.detector.config import DetectConfig, DetectorNetConfig, PointSampling, ProposalConfig, TargetConfig
 from pipeline.detector.data import prepare_input
 from pipeline.detector.model import PointRCNN, RCNNPhase, collate, detect_batch, rcnn_loss, rpn_loss
 from pipeline.masks.segment import seg_loss
@@ -192,7 +192,13 @@ def stereo_inputs(b: int, h: int, w: int, seed: int = SEED) -> dict[str, torch.T
     return {"left": left, "right": right, "fg": fg, "disparity": gt}
 
 
-def detector_frame(num_points: int, net: DetectorNetConfig, seed: int = SEED) -> dict[str, Any]:
+#: the synthetic frame's input sampling: PointRCNN's rule (detector.sampling's default; the parity and timing
+#: checks compare devices on one fixed input, so the rule only has to be the same for both)
+SAMPLING = PointSampling("pointrcnn", 40.0)
+
+
+def detector_frame(num_points: int, net: DetectorNetConfig, sampling: PointSampling = SAMPLING,
+                   seed: int = SEED) -> dict[str, Any]:  # fmt: skip
     """A synthetic rect-frame cloud (ground, clutter, three cars with their GT boxes) sampled to the
     network's input as the pipeline does (:func:`prepare_input`); the collated one-frame batch."""
     rng = np.random.default_rng(seed)
@@ -208,7 +214,7 @@ def detector_frame(num_points: int, net: DetectorNetConfig, seed: int = SEED) ->
         objects.append(np.column_stack([x + a * np.cos(ry) + bb * np.sin(ry), y + dy, z - a * np.sin(ry) + bb * np.cos(ry)]))
     xyz = np.concatenate([ground, clutter, *objects])
     points = np.column_stack([xyz, rng.uniform(0, 1, len(xyz))]).astype(np.float32)
-    raw, inp = prepare_input(points, num_points, net.use_confidence, rng)
+    raw, inp = prepare_input(points, num_points, net.use_confidence, rng, sampling)
     return collate([{"input": inp, "raw": raw, "boxes": boxes, "box_class": np.zeros(len(boxes), np.int64)}])
 
 
