@@ -45,6 +45,20 @@ def _numba_key(folder: Path) -> str:
     return f"{os.path.basename(path)}_{hashlib.sha1(path.encode()).hexdigest()}"
 
 
+def seed_numba_cache(src: Path, dst: Path) -> int:
+    """Copy the numba cache of project ``src`` (``.cache/numba``) into project ``dst``, each source folder's
+    entries under ``dst``'s key, so ``dst``'s stages load what ``src`` compiled (the sources must be copies
+    with the same modification times, as :func:`shutil.copytree` makes them). Returns the folders copied."""
+    cache, target = src / ".cache" / "numba", dst / ".cache" / "numba"
+    copied = 0
+    for folder in [src / "pipeline", *(p for p in (src / "pipeline").rglob("*") if p.is_dir())]:
+        old = cache / _numba_key(folder)
+        if old.is_dir():
+            shutil.copytree(old, target / _numba_key(dst / folder.relative_to(src)), dirs_exist_ok=True)
+            copied += 1
+    return copied
+
+
 def copy_project(src: Path, dst: Path) -> Path:
     """A working copy of the project ``src`` (git, DVC cache and outputs) at ``dst``, without DVC's
     machine-local state (``.dvc/tmp``: locks, the hash cache keyed by inode).

@@ -21,7 +21,7 @@ import yaml
 
 from pipeline.store import DETECTIONS, StoreReader
 from stages.compose_params import compose
-from tests.shared import built_once, copy_project
+from tests.shared import built_once, copy_project, seed_numba_cache
 from tests.stage_deps import import_closure, stage_modules
 from tests.stage_params import stages_reached
 
@@ -55,6 +55,7 @@ def _build(repo: Path) -> None:
         else:
             shutil.copy2(src, repo / name)
     (repo / "params.yaml").write_text(compose(TINY, conf_dir=ROOT / "conf"))
+    seed_numba_cache(ROOT, repo)  # the kernels this checkout compiled so far need not be compiled again
     _run(["git", "init", "-q"], repo)
     _run(["dvc", "repro"], repo)
     _run(["git", "add", "-A"], repo)
