@@ -174,6 +174,8 @@ masks:
 clouds:
   source: stereo
   lidar_channel: one
+  depth_noise: none
+  depth_noise_px: 0.0
   min_disparity: 1.0
   max_depth: 80.0
   x_range:

@@ -3,6 +3,8 @@
 # within ground_tau of a per-frame RANSAC ground plane (3DOP). See pipeline/clouds/build.py.
 source: stereo              # stereo (the network) | lidar (the scans: the upper bound) | depth (completed GT depth) | sgbm
 lidar_channel: one          # source=lidar: 4th channel 1 (one) or the reflectance
+depth_noise: none           # source=depth, the depth-error budget: none | pixel (Gaussian per pixel) | object (one per instance)
+depth_noise_px: 0.0         # px; standard deviation of that noise in disparity
 min_disparity: 1.0          # px; smaller disparities give no point (no division by zero)
 max_depth: 80.0             # m; no points farther away (no points at infinity)
 x_range: [-40.0, 40.0]      # PointRCNN's area scope, rect frame, metres

@@ -60,7 +60,11 @@ from pipeline.store import (
 
 REGIONS = ("auto", "road", "below_horizon")
 LIDAR_CHANNELS = ("one", "reflectance")
+NOISE_STREAM = 7  # seed stream of the disparity noise (apart from the frames' subsampling seeds)
 SOURCES = ("stereo", "lidar", "depth", "sgbm")
+#: the noise models of ``source="depth"`` (the depth-error budget): none, independent Gaussian per pixel,
+#: or one Gaussian offset per test-time mask instance (background pixels untouched)
+NOISE_MODELS = ("none", "pixel", "object")
 #: the sources whose points come from a disparity map (Eq. 1); ``lidar`` takes the scan
 DISPARITY_SOURCES = ("stereo", "depth", "sgbm")
 
@@ -104,11 +108,18 @@ class CloudsConfig(CloudParams):
 
     source: str  # stereo (the network) | lidar (the scans: upper bound) | depth (completed GT depth) | sgbm
     lidar_channel: str  # source=lidar: 4th channel 1 (one) or the reflectance
+    depth_noise: str  # source=depth: none | pixel (Gaussian per pixel) | object (one Gaussian offset per instance)
+    depth_noise_px: float  # px; the noise's standard deviation in disparity
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.source not in SOURCES:
             raise ValueError(f"clouds source must be one of {SOURCES}, got {self.source!r}")
+        if self.depth_noise not in NOISE_MODELS:
+            raise ValueError(f"clouds depth_noise must be one of {NOISE_MODELS}, got {self.depth_noise!r}")
+        if self.depth_noise != "none" and (self.source != "depth" or not self.depth_noise_px > 0):
+            raise ValueError("clouds depth_noise adds noise to the GT disparity: it needs source=depth and "
+                             f"depth_noise_px > 0, got source={self.source!r}, depth_noise_px={self.depth_noise_px}")  # fmt: skip
         if self.lidar_channel not in LIDAR_CHANNELS:
             raise ValueError(f"clouds lidar_channel must be one of {LIDAR_CHANNELS}, got {self.lidar_channel!r}")
 
@@ -242,6 +253,27 @@ def group_foreground(
     return instance_lookup(types, store_classes, foreground_classes(classes))[instance]
 
 
+def add_disparity_noise(disparity: np.ndarray, instance: np.ndarray, model: str, sigma_px: float,
+                        rng: np.random.Generator) -> np.ndarray:  # fmt: skip
+    """(H, W) float32 px: ``disparity`` with Gaussian noise of standard deviation ``sigma_px`` on its valid
+    (> 0) pixels -- independent per pixel (``model="pixel"``), or one offset per instance id of the (H, W)
+    ``instance`` map shared by all its pixels, background (id 0) untouched (``"object"``). A pixel the
+    noise takes to 0 or below stays invalid (0): no point, as for any disparity below ``min_disparity``."""
+    d = np.asarray(disparity, dtype=np.float32)
+    valid = d > 0
+    if model == "none":
+        return d
+    if model == "pixel":
+        noise = rng.normal(0.0, sigma_px, d.shape).astype(np.float32)
+    elif model == "object":
+        offsets = rng.normal(0.0, sigma_px, int(instance.max()) + 1).astype(np.float32)
+        offsets[0] = 0.0
+        noise = offsets[instance]
+    else:
+        raise ValueError(f"disparity noise must be one of {NOISE_MODELS}, got {model!r}")
+    return np.where(valid, np.maximum(d + noise, 0.0), 0.0).astype(np.float32)
+
+
 @dataclass(frozen=True)
 class _Job:
     frames: str
@@ -254,6 +286,8 @@ class _Job:
     seed: int
     measure_splits: tuple[str, ...]
     height_scale: float
+    noise: str = "none"
+    noise_px: float = 0.0
 
 
 def _check_ids(reader: SplitReader, expected: list[str], what: str) -> None:
@@ -277,8 +311,11 @@ def _frame(job: _Job, split: str, index: int) -> dict[str, Any]:
     no_disparity = False
     if job.source in DISPARITY_SOURCES:
         assert job.disparity is not None
-        if job.source == "depth":  # the completed GT depth as disparity, confidence 1
+        if job.source == "depth":  # the completed GT depth as disparity (noise of a known size), confidence 1
             disparity = StoreReader(job.disparity, DEPTH_GT).split(split).map("disparity", index)
+            if job.noise != "none":
+                rng = np.random.default_rng([job.seed, NOISE_STREAM, index])
+                disparity = add_disparity_noise(disparity, instance, job.noise, job.noise_px, rng)
             confidence = np.ones_like(disparity)
         else:
             ds = StoreReader(job.disparity, DISPARITY).split(split)
@@ -363,7 +400,8 @@ def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, 
         ids[s] = fstore.split_ids[s][r.start : r.stop]
         offsets[s] = r.start
     job = _Job(str(frames), str(masks), str(disparity) if dstore is not None else None, tuple(classes), params,
-               source, lidar_channel, seed, tuple(measure_splits), height_scale)  # fmt: skip
+               source, lidar_channel, seed, tuple(measure_splits), height_scale, params.depth_noise,
+               params.depth_noise_px)  # fmt: skip
     stats: dict[str, dict[str, Any]] = {s: {"frames": len(v), "points": [], "fallback": 0, "empty_frames": 0,
                                             "no_disparity_frames": 0, "measure": []} for s, v in ids.items()}  # fmt: skip
 
@@ -380,6 +418,8 @@ def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, 
                attrs={"classes": list(classes), "foreground_classes": foreground_classes(classes), "source": source,
                       "masks": str(masks),
                       "lidar_channel": lidar_channel if source == "lidar" else None,
+                      **({"depth_noise": {"model": params.depth_noise, "sigma_px": params.depth_noise_px}}
+                         if params.depth_noise != "none" else {}),
                       "params": params.construction(),
                       **(attrs or {})},
                progress=progress, on_result=on_result)  # fmt: skip

@@ -298,3 +298,44 @@ def test_sgbm_store_recovers_a_known_shift_and_feeds_the_clouds(tmp_path) -> Non
     assert np.median(pts[kind == 0, 2]) == pytest.approx(fu * b / shift, rel=0.05)  # Eq. 1 depth of 8 px
     with pytest.raises(ValueError, match="no split 'test'"):
         write_sgbm_store(frames, tmp_path / "y.zarr", settings, splits=["test"], progress=False)
+
+
+def test_disparity_noise_models_by_hand() -> None:
+    """Per pixel: independent draws of the given spread on valid pixels only; per object: one offset per
+    instance, background untouched; a pixel pushed to <= 0 stays invalid."""
+    from pipeline.clouds.build import add_disparity_noise
+
+    d = np.full((200, 300), 20.0, np.float32)
+    d[:, :10] = 0.0  # invalid
+    instance = np.zeros((200, 300), np.uint16)
+    instance[50:100, 50:100], instance[120:150, 200:260] = 1, 2
+    noisy = add_disparity_noise(d, instance, "pixel", 0.5, np.random.default_rng(0))
+    err = (noisy - d)[:, 10:]
+    assert abs(err.mean()) < 0.01 and abs(err.std() - 0.5) < 0.01 and (noisy[:, :10] == 0).all()
+    obj = add_disparity_noise(d, instance, "object", 2.0, np.random.default_rng(1))
+    off1, off2 = obj[50:100, 50:100] - 20.0, obj[120:150, 200:260] - 20.0
+    assert np.ptp(off1) == 0 and np.ptp(off2) == 0 and off1[0, 0] != off2[0, 0] and off1[0, 0] != 0
+    assert (obj[instance == 0] == d[instance == 0]).all()
+    huge = add_disparity_noise(np.full((50, 50), 0.1, np.float32), np.zeros((50, 50), np.uint16), "pixel", 5.0,
+                               np.random.default_rng(2))  # fmt: skip
+    assert (huge >= 0).all() and (huge == 0).any()
+    np.testing.assert_array_equal(add_disparity_noise(d, instance, "none", 1.0, np.random.default_rng(0)), d)
+
+
+def test_noisy_depth_clouds_are_seeded_and_named(stores: Stores, tmp_path) -> None:
+    disparity = stores.world.disparity
+    gt = _depth_gt_store(stores, tmp_path / "depth_gt.zarr", disparity)
+    noisy = replace(PARAMS, source="depth", depth_noise="pixel", depth_noise_px=1.0)
+    for name in ("a", "b"):
+        build_clouds(stores.frames, stores.masks, tmp_path / f"{name}.zarr", ["Car"], noisy, disparity=gt, progress=False)
+    build_clouds(stores.frames, stores.masks, tmp_path / "clean.zarr", ["Car"], replace(PARAMS, source="depth"),
+                 disparity=gt, progress=False)  # fmt: skip
+    a, b, clean = (StoreReader(tmp_path / f"{n}.zarr", CLOUDS) for n in ("a", "b", "clean"))
+    np.testing.assert_array_equal(a.split("val").ragged("points", 0), b.split("val").ragged("points", 0))
+    za, zc = a.split("val").ragged("points", 0)[:, 2], clean.split("val").ragged("points", 0)[:, 2]
+    assert len(za) != len(zc) or not np.allclose(za, zc)  # the noise moved the points
+    assert a.attrs["depth_noise"] == {"model": "pixel", "sigma_px": 1.0} and "depth_noise" not in clean.attrs
+    with pytest.raises(ValueError, match="needs source=depth"):
+        replace(PARAMS, depth_noise="pixel", depth_noise_px=1.0)
+    with pytest.raises(ValueError, match="depth_noise must be one of"):
+        replace(PARAMS, source="depth", depth_noise="gauss", depth_noise_px=1.0)
