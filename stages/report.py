@@ -3,6 +3,7 @@
     python -m stages.report                              # this run: params.yaml + paths.metrics_dir
     python -m stages.report --all-experiments            # every experiment of `dvc exp show --json`
     python -m stages.report --exp-show shown.json        # a saved `dvc exp show --json`
+    python -m stages.report --all-experiments --all-commits --only main depth-s0 sgbm-s0   # just these
     python -m stages.report --single-disparity other/data/derived/disparity   # + the split vs single Fig. 1
     python -m stages.report --compare-with hd3b-s0       # Fig. 1 beside that experiment's depth (DVC cache)
 
@@ -39,7 +40,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pipeline.report.experiments import SPLIT_KEY, Experiment, comparison_partner, from_exp_show, from_files
+from pipeline.report.experiments import (
+    SPLIT_KEY,
+    Experiment,
+    comparison_partner,
+    from_exp_show,
+    from_files,
+    select_entries,
+)
 from pipeline.report.results import load_metrics, results_table
 from pipeline.report.scenes import SceneInputs
 from pipeline.report.write import write_report
@@ -52,19 +60,38 @@ class ReportConfig:
     bev_frames: int = 2  # val frames per class group drawn in bird's-eye view (0: none)
 
 
+def exp_show_entries(all_commits: bool = False) -> list[dict[str, Any]]:
+    """A live ``dvc exp show --json`` of the current repository (``-A``: of every commit)."""
+    shown = subprocess.run(["dvc", "exp", "show", "--json", *(["-A"] if all_commits else [])], capture_output=True,
+                           text=True, check=True, env={**os.environ, "DVC_NO_ANALYTICS": "1"})  # fmt: skip
+    entries: list[dict[str, Any]] = json.loads(shown.stdout)
+    return entries
+
+
 def exp_show() -> list[Experiment]:
     """The experiments of a live ``dvc exp show --json`` in the current repository."""
-    shown = subprocess.run(["dvc", "exp", "show", "--json"], capture_output=True, text=True, check=True,
-                           env={**os.environ, "DVC_NO_ANALYTICS": "1"})  # fmt: skip
-    return from_exp_show(json.loads(shown.stdout))
+    return from_exp_show(exp_show_entries())
 
 
-def experiments(args: Any, params_file: Path, metrics_dir: str) -> list[Experiment]:
-    """The experiments to report: a saved or live ``dvc exp show --json``, else this workspace's run."""
+def shown_entries(args: Any) -> list[dict[str, Any]] | None:
+    """The ``dvc exp show --json`` entries to report (``--exp-show`` file, else live with
+    ``--all-experiments``), cut down to ``--only``'s names; None when the report is of this run alone."""
     if args.exp_show:
-        return from_exp_show(json.loads(Path(args.exp_show).read_text()))
-    if args.all_experiments:
-        return exp_show()
+        entries = json.loads(Path(args.exp_show).read_text())
+    elif args.all_experiments:
+        entries = exp_show_entries(args.all_commits)
+    else:
+        return None
+    try:
+        return select_entries(entries, args.only) if args.only else entries
+    except ValueError as err:
+        raise SystemExit(f"report: --only: {err}") from None
+
+
+def experiments(entries: list[dict[str, Any]] | None, params_file: Path, metrics_dir: str) -> list[Experiment]:
+    """The experiments to report: those of ``entries`` (:func:`shown_entries`), else this workspace's run."""
+    if entries is not None:
+        return from_exp_show(entries)
     return [from_files(os.environ.get("DVC_EXP_NAME") or "workspace", params_file, metrics_dir)]
 
 
@@ -150,6 +177,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = stage_parser(__doc__ or "")
     parser.add_argument("--all-experiments", action="store_true", help="report every experiment of dvc exp show")
     parser.add_argument("--exp-show", default=None, help="a file holding `dvc exp show --json` output")
+    parser.add_argument("--all-commits", action="store_true",
+                        help="with --all-experiments: the experiments of every commit (dvc exp show -A)")
+    parser.add_argument("--only", nargs="+", default=None, metavar="NAME",
+                        help="report only these experiments (and commits, by branch name), e.g. main depth-s0")
     parser.add_argument("--split-disparity", default=None, help="disparity folder of a split-decoder experiment")
     parser.add_argument("--single-disparity", default=None, help="disparity folder of a single-decoder experiment")
     parser.add_argument(
@@ -161,15 +192,15 @@ def main(argv: list[str] | None = None) -> int:
     params = read_params(args.params)
     paths = load_section(params, "paths", PathsConfig)
     cfg = load_section(params, "report", ReportConfig)
-    shown = Path(args.exp_show).read_text() if args.exp_show else None  # read before the report dir is replaced
-    exps = experiments(args, params_path(args.params), paths.metrics_dir)
+    entries = shown_entries(args)  # read before the report dir is replaced (it may hold the --exp-show file)
+    exps = experiments(entries, params_path(args.params), paths.metrics_dir)
     workspace = from_files("workspace", params_path(args.params), paths.metrics_dir)
     candidates = exps if (args.all_experiments or args.exp_show or not args.compare_with) else exp_show()
     with scene_inputs(args, params, paths, cfg, workspace, candidates) as scenes:
         summary = write_report(exps, cfg.dir, figures_of=workspace, plots_dir=paths.plots_dir, scenes=scenes)
     (Path(cfg.dir) / RESULTS).write_text(results_table(load_metrics(paths.metrics_dir)))
-    if shown is not None:  # the report's input beside it, so every row can be traced from the folder alone
-        (Path(cfg.dir) / EXP_SHOW_COPY).write_text(shown)
+    if entries is not None and (args.exp_show or args.only):  # the input beside the report: every row traced
+        (Path(cfg.dir) / EXP_SHOW_COPY).write_text(json.dumps(entries, indent=1) + "\n")
     print(f"report: {len(exps)} experiment(s), tables {', '.join(summary['tables']) or 'none'}, figures "
           f"{', '.join(summary['figures']) or 'none'} -> {cfg.dir}/report.md")  # fmt: skip
     for key, why in summary["skipped"].items():

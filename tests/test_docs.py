@@ -9,10 +9,12 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.report.results import BEGIN, END, load_metrics, results_block, results_table
+from pipeline.report.results import BEGIN, END, gap_table, load_gap, load_metrics, results_block, results_table
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+# the committed report of the detection-gap experiments (docs/experiments/detection-gap.md says how it is made)
+GAP_REPORT = "data/report_gap"
 EXPERIMENTS = ROOT / "docs" / "experiments"
 MAX_README_LINES = 350
 # the fixed header of a study: these four lines, in this order, right after its title
@@ -42,10 +44,29 @@ def test_readme_results_block_is_the_rendered_table() -> None:
     text = _readme()
     assert text.count(BEGIN) == 1 and text.count(END) == 1, "README lacks the results markers"
     block = text[text.index(BEGIN) : text.index(END) + len(END)]
-    assert block == results_block(load_metrics(ROOT / "data" / "metrics")), (
-        "README's results table is stale: paste results_block(load_metrics('data/metrics')) "
-        "from pipeline.report.results between the markers"
+    gap = load_gap(ROOT / GAP_REPORT / "table_gap.csv")
+    assert gap, f"{GAP_REPORT}/table_gap.csv is missing: the README states the default beside its bounds"
+    assert block == results_block(load_metrics(ROOT / "data" / "metrics"), gap, f"{GAP_REPORT}/report.md"), (
+        "README's results table is stale: paste results_block(load_metrics('data/metrics'), "
+        f"load_gap('{GAP_REPORT}/table_gap.csv'), '{GAP_REPORT}/report.md') from pipeline.report.results "
+        "between the markers"
     )
+
+
+def test_gap_table_states_the_share_of_the_upper_bound_and_the_missed_targets() -> None:
+    def row(name: str, ap5: float, ap7: float, sd: str = "") -> dict[str, str]:
+        return {"row": name, "source": "ours", "AP3D@0.5 moderate R40": str(ap5), "AP3D@0.5 moderate R40 sd": sd,
+                "AP3D@0.7 moderate R40": str(ap7), "APBEV@0.5 moderate R40": "", "APBEV@0.7 moderate R40": "1.5",
+                "experiments": f"{name[:5]}-s0"}  # fmt: skip
+
+    rows = [row("LiDAR (upper bound)", 80.0, 60.0), row("our stereo network", 12.0, 2.0, "1.25")]
+    table = gap_table(rows, "somewhere")
+    assert "| our stereo network | 12.0 ± 1.2 (0.15x) | 2.0 (0.03x) | -- | 1.5 | our s-s0 |" in table
+    assert "| LiDAR (upper bound) | 80.0 (1.00x) | 60.0 (1.00x) |" in table and "(somewhere)" in table
+    assert "**missed**: AP3D@0.5 12.0 < 0.6x LiDAR; AP3D@0.7 2.0 < 0.3x LiDAR" in table
+    met = gap_table([row("LiDAR (upper bound)", 80.0, 60.0), row("our stereo network", 50.0, 20.0)], "x")
+    assert "targets (AP3D at least 0.6x LiDAR at IoU 0.5, 0.3x at 0.7): met" in met
+    assert gap_table([], "x") == "" and "x LiDAR" not in gap_table([row("our stereo network", 1.0, 1.0)], "x")
 
 
 def test_committed_results_md_is_the_rendered_table() -> None:

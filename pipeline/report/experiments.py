@@ -99,6 +99,32 @@ def _entry(item: dict[str, Any], name: str | None) -> Experiment | None:
                       metrics={p: d for p, d in metrics.items() if d is not None})  # fmt: skip
 
 
+def select_entries(entries: list[dict[str, Any]], names: list[str]) -> list[dict[str, Any]]:
+    """``dvc exp show --json`` output cut down to the experiments named ``names`` (a commit row by its
+    branch or tag name, e.g. ``main``, an experiment by its name), every commit row that holds one of them
+    kept as their parent; the workspace row goes. Raises ValueError naming a name that matches nothing."""
+    out: list[dict[str, Any]] = []
+    found: set[str] = set()
+    for commit in entries:
+        if commit.get("rev") == "workspace":
+            continue
+        groups = []
+        for group in commit.get("experiments") or []:
+            revs = [r for r in group.get("revs") or [] if (r.get("name") or group.get("name")) in names]
+            found.update(str(r.get("name") or group.get("name")) for r in revs)
+            if revs:
+                groups.append({**group, "revs": revs})
+        keep = commit.get("name") in names
+        if keep:
+            found.add(str(commit["name"]))
+        if keep or groups:
+            out.append({**commit, "data": commit.get("data") if keep else None, "experiments": groups or None})
+    missing = [n for n in names if n not in found]
+    if missing:
+        raise ValueError(f"no experiment or commit named {', '.join(missing)} in the dvc exp show output")
+    return out
+
+
 def from_exp_show(entries: list[dict[str, Any]]) -> list[Experiment]:
     """Experiments of ``dvc exp show --json`` output (DVC 3): the workspace, each commit and its
     experiments. The workspace is left out when it equals a commit shown (nothing changed since)."""

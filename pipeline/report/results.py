@@ -165,6 +165,68 @@ def results_table(metrics: Mapping[str, Any]) -> str:
     return "\n".join([*lines, "", *(f"- {n}" for n in notes)]) + "\n"
 
 
-def results_block(metrics: Mapping[str, Any]) -> str:
-    """:func:`results_table` between the :data:`BEGIN` and :data:`END` markers, as the README holds it."""
-    return f"{BEGIN}\n\n{results_table(metrics)}\n{END}"
+#: the detection-gap table's AP columns (``table_gap.csv`` of the report, :mod:`pipeline.report.tables`)
+GAP_COLUMNS = (("AP3D@0.5 moderate R40", "AP3D@0.5 R40"), ("AP3D@0.7 moderate R40", "AP3D@0.7 R40"),
+               ("APBEV@0.5 moderate R40", "AP BEV@0.5 R40"), ("APBEV@0.7 moderate R40", "AP BEV@0.7 R40"))  # fmt: skip
+LIDAR_ROW = "LiDAR (upper bound)"
+NETWORK_ROW = "our stereo network"
+#: the targets of the detection from stereo: AP3D (R40, moderate) as a share of the LiDAR upper bound
+GAP_TARGETS = {"AP3D@0.5 moderate R40": 0.6, "AP3D@0.7 moderate R40": 0.3}
+
+
+def load_gap(path: str | Path) -> list[dict[str, Any]]:
+    """The rows of a report's ``table_gap.csv`` (our rows, in the table's order), or [] when it is absent."""
+    import csv
+
+    p = Path(path)
+    if not p.is_file():
+        return []
+    with p.open(newline="") as f:
+        return [r for r in csv.DictReader(f) if r.get("source", "ours") == "ours"]
+
+
+def gap_table(rows: list[Mapping[str, Any]], where: str) -> str:
+    """The Markdown table of the detection gap: one detector recipe on each cloud source, car moderate AP
+    (R40) with each AP3D as a share of the LiDAR row and the experiments behind each row; ``where`` names
+    the report the rows come from. A row of several seeds shows mean ± sd."""
+    if not rows:
+        return ""
+    lidar = next((r for r in rows if r["row"] == LIDAR_ROW), None)
+
+    def cell(r: Mapping[str, Any], col: str) -> str:
+        v, sd = _number(_as_float(r.get(col))), _number(_as_float(r.get(f"{col} sd")))
+        text = _fmt(v, 1) + (f" ± {sd:.1f}" if sd is not None else "")
+        ref = _number(_as_float(lidar.get(col))) if lidar else None
+        if col in GAP_TARGETS and v is not None and ref:
+            text += f" ({v / ref:.2f}x)"
+        return text
+
+    header = ["clouds the detector trains and runs on", *(label for _, label in GAP_COLUMNS), "experiments"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in rows:
+        lines.append("| " + " | ".join([str(r["row"]), *(cell(r, c) for c, _ in GAP_COLUMNS), str(r.get("experiments") or "")]) + " |")
+    notes = [f"detection beside its bounds: one detector recipe, the same val frames and masks ({where}); "
+             "(0.14x) after an AP3D = its share of the LiDAR row; one seed per row"]
+    net = next((r for r in rows if r["row"] == NETWORK_ROW), None)
+    if net is not None and lidar is not None:
+        missed = [f"{c.split(' ')[0]} {_fmt(_as_float(net.get(c)), 1)} < {t:g}x LiDAR"
+                  for c, t in GAP_TARGETS.items()
+                  if (_as_float(net.get(c)) or 0.0) < t * (_as_float(lidar.get(c)) or 0.0)]  # fmt: skip
+        notes.append("targets (AP3D at least 0.6x LiDAR at IoU 0.5, 0.3x at 0.7): "
+                     + ("**missed**: " + "; ".join(missed) if missed else "met"))
+    return "\n".join([*lines, "", *(f"- {n}" for n in notes)]) + "\n"
+
+
+def _as_float(value: Any) -> float | None:
+    try:
+        return float(value) if value not in (None, "") else None
+    except (TypeError, ValueError):
+        return None
+
+
+def results_block(metrics: Mapping[str, Any], gap: list[Mapping[str, Any]] | None = None,
+                  gap_where: str = "") -> str:  # fmt: skip
+    """:func:`results_table` (and, with ``gap`` rows, :func:`gap_table` below it) between the :data:`BEGIN`
+    and :data:`END` markers, as the README holds it."""
+    extra = f"\n{gap_table(gap, gap_where)}" if gap else ""
+    return f"{BEGIN}\n\n{results_table(metrics)}{extra}\n{END}"

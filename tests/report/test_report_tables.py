@@ -229,3 +229,15 @@ def test_report_stage_on_this_run_and_on_saved_experiments(tmp_path: Path) -> No
     t4 = pd.read_csv(tmp_path / "report" / "table_iv.csv", index_col="row")
     assert len(t4) == 4  # the main commit has the params of none-s0: one more run of that row
     assert t4.loc["+ confidence (CG-Stereo)", "experiments"] == "main none-s0 none-s1"
+
+
+def test_select_entries_keeps_the_named_experiments_and_their_commits() -> None:
+    from pipeline.report.experiments import select_entries
+
+    shown = exp_show()
+    cut = select_entries(shown, ["main", "none-s1", "hd3_baseline-s0"])
+    assert [e.name for e in from_exp_show(cut)] == ["main", "none-s1", "hd3_baseline-s0"]  # the order shown
+    only_exp = from_exp_show(select_entries(shown, ["split_depth-s1"]))  # its commit row stays, without data
+    assert [e.name for e in only_exp] == ["split_depth-s1"]
+    with pytest.raises(ValueError, match="no experiment or commit named nope"):
+        select_entries(shown, ["none-s0", "nope"])
