@@ -262,7 +262,13 @@ def build_table(spec: TableSpec, exps: Sequence[Experiment]) -> BuiltTable:
     for e, v in values:
         groups.setdefault(row_params(e), []).append((e, v))
     keys = list(groups)
-    differing = sorted({k for k, _ in set().union(*map(set, keys))} - {k for k, _ in set.intersection(*map(set, keys))})
+    # the params in which the rows differ: two rows that hold a key with other values (a row that lacks the key,
+    # a knob added after it ran, does not make it a difference)
+    seen: dict[str, set[str]] = {}
+    for key in keys:
+        for k, v in key:
+            seen.setdefault(k, set()).add(repr(v))
+    differing = sorted(k for k, values in seen.items() if len(values) > 1)
     rows = []
     for key in keys:
         members = groups[key]

@@ -241,3 +241,15 @@ def test_select_entries_keeps_the_named_experiments_and_their_commits() -> None:
     assert [e.name for e in only_exp] == ["split_depth-s1"]
     with pytest.raises(ValueError, match="no experiment or commit named nope"):
         select_entries(shown, ["none-s0", "nope"])
+
+
+def test_a_knob_an_older_run_lacks_is_no_difference_between_rows() -> None:
+    old = params("none", 0)  # ran before detector.sampling existed
+    new, other = params("none", 0), params("none", 0)
+    new["detector"]["sampling"], other["detector"]["sampling"] = "pointrcnn", "half_far"
+    old["clouds"], new["clouds"], other["clouds"] = {"source": "sgbm"}, {"source": "stereo"}, {"source": "stereo"}
+    exps = [Experiment(n, "r", p, {"m/detection.json": detection(b)})
+            for n, p, b in (("old", old, 20.0), ("new", new, 10.0), ("other", other, 9.0))]  # fmt: skip
+    frame = build_table(_table("table_gap"), exps).frame
+    assert frame.loc["OpenCV SGBM (no training)", "params"] == "clouds.source=sgbm, detector.sampling=None"
+    assert "our stereo network (clouds.source=stereo, detector.sampling=half_far)" in frame.index
