@@ -64,8 +64,12 @@ def test_gap_table_states_the_share_of_the_upper_bound_and_the_missed_targets() 
     assert "| our stereo network | 12.0 ± 1.2 (0.15x) | 2.0 (0.03x) | -- | 1.5 | our s-s0 |" in table
     assert "| LiDAR (upper bound) | 80.0 (1.00x) | 60.0 (1.00x) |" in table and "(somewhere)" in table
     assert "**missed**: AP3D@0.5 12.0 < 0.6x LiDAR; AP3D@0.7 2.0 < 0.3x LiDAR" in table
-    met = gap_table([row("LiDAR (upper bound)", 80.0, 60.0), row("our stereo network", 50.0, 20.0)], "x")
+    met = gap_table([row("LiDAR (upper bound)", 80.0, 60.0), row("our stereo network (a=1)", 50.0, 20.0),
+                     row("OpenCV SGBM (no training)", 30.0, 25.0)], "x")  # fmt: skip
     assert "targets (AP3D at least 0.6x LiDAR at IoU 0.5, 0.3x at 0.7): met" in met
+    assert "- **the network loses to SGBM** on detection (AP3D@0.7 20.0 < 25.0)" in met
+    won = gap_table([row("our stereo network", 50.0, 30.0), row("OpenCV SGBM (no training)", 30.0, 25.0)], "x")
+    assert "the network's clouds beat SGBM's on detection" in won
     assert gap_table([], "x") == "" and "x LiDAR" not in gap_table([row("our stereo network", 1.0, 1.0)], "x")
 
 

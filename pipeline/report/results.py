@@ -169,7 +169,8 @@ def results_table(metrics: Mapping[str, Any]) -> str:
 GAP_COLUMNS = (("AP3D@0.5 moderate R40", "AP3D@0.5 R40"), ("AP3D@0.7 moderate R40", "AP3D@0.7 R40"),
                ("APBEV@0.5 moderate R40", "AP BEV@0.5 R40"), ("APBEV@0.7 moderate R40", "AP BEV@0.7 R40"))  # fmt: skip
 LIDAR_ROW = "LiDAR (upper bound)"
-NETWORK_ROW = "our stereo network"
+NETWORK_ROW = "our stereo network"  # (the first row of that name: the run itself)
+SGBM_ROW = "OpenCV SGBM (no training)"
 #: the targets of the detection from stereo: AP3D (R40, moderate) as a share of the LiDAR upper bound
 GAP_TARGETS = {"AP3D@0.5 moderate R40": 0.6, "AP3D@0.7 moderate R40": 0.3}
 
@@ -207,7 +208,13 @@ def gap_table(rows: list[Mapping[str, Any]], where: str) -> str:
         lines.append("| " + " | ".join([str(r["row"]), *(cell(r, c) for c, _ in GAP_COLUMNS), str(r.get("experiments") or "")]) + " |")
     notes = [f"detection beside its bounds: one detector recipe, the same val frames and masks ({where}); "
              "(0.14x) after an AP3D = its share of the LiDAR row; one seed per row"]
-    net = next((r for r in rows if r["row"] == NETWORK_ROW), None)
+    net = next((r for r in rows if str(r["row"]).startswith(NETWORK_ROW)), None)
+    sgbm = next((r for r in rows if r["row"] == SGBM_ROW), None)
+    if net is not None and sgbm is not None:
+        lost = [f"{c.split(' ')[0]} {_fmt(_as_float(net.get(c)), 1)} < {_fmt(_as_float(sgbm.get(c)), 1)}"
+                for c in GAP_TARGETS if (_as_float(net.get(c)) or 0.0) < (_as_float(sgbm.get(c)) or 0.0)]  # fmt: skip
+        notes.insert(0, f"**the network loses to SGBM** on detection ({'; '.join(lost)})" if lost else
+                     "the network's clouds beat SGBM's on detection")  # fmt: skip
     if net is not None and lidar is not None:
         missed = [f"{c.split(' ')[0]} {_fmt(_as_float(net.get(c)), 1)} < {t:g}x LiDAR"
                   for c, t in GAP_TARGETS.items()
