@@ -23,12 +23,12 @@ import json
 from pathlib import Path
 from typing import Any
 
-from pipeline.clouds.build import CloudsConfig, build_cloud_records, merge_records, summarize_records
+from pipeline.clouds.build import CloudsConfig, build_cloud_records, merge_records, source_schema, summarize_records
 from pipeline.eval.sgbm_store import sgbm_store_path
 from pipeline.jsonio import write_json
 from pipeline.progress import summary_line
 from pipeline.shards import FanoutConfig, merge_stores, shard_dir, shard_frames
-from pipeline.store import CLOUDS, DEPTH_GT, DISPARITY, FRAMES, MASKS, StoreReader, staged_dir
+from pipeline.store import CLOUDS, FRAMES, MASKS, StoreReader, staged_dir
 from stages.config import (
     MasksConfig,
     PathsConfig,
@@ -69,7 +69,7 @@ def group_splits(paths: PathsConfig, masks: MasksConfig, cfg: CloudsConfig, grou
     have = set(StoreReader(masks.store, MASKS).splits)
     store = source_store(paths, cfg, group)
     if store is not None:
-        have &= set(StoreReader(store, DEPTH_GT if cfg.source == "depth" else DISPARITY).splits)
+        have &= set(StoreReader(store, source_schema(cfg.source)).splits)
     return [s for s in ("train", "val", "test") if s in frames.splits and s in have]
 
 

@@ -56,6 +56,7 @@ from pipeline.store import (
     SplitReader,
     StoreError,
     StoreReader,
+    StoreSchema,
 )
 
 REGIONS = ("auto", "road", "below_horizon")
@@ -67,6 +68,12 @@ SOURCES = ("stereo", "lidar", "depth", "sgbm")
 NOISE_MODELS = ("none", "pixel", "object")
 #: the sources whose points come from a disparity map (Eq. 1); ``lidar`` takes the scan
 DISPARITY_SOURCES = ("stereo", "depth", "sgbm")
+
+
+def source_schema(source: str) -> StoreSchema:
+    """The schema of the store a disparity source's points come from: ``depth_gt`` for ``depth``, else
+    ``disparity``."""
+    return DEPTH_GT if source == "depth" else DISPARITY
 
 
 @dataclass(frozen=True)
@@ -286,8 +293,8 @@ class _Job:
     seed: int
     measure_splits: tuple[str, ...]
     height_scale: float
-    noise: str = "none"
-    noise_px: float = 0.0
+    noise: str
+    noise_px: float
 
 
 def _check_ids(reader: SplitReader, expected: list[str], what: str) -> None:
@@ -384,8 +391,7 @@ def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, 
         raise ValueError(f"a cloud of source {source!r} needs its disparity store (source=depth: the depth_gt store)")
     fstore = StoreReader(frames, FRAMES)
     mstore = StoreReader(masks, MASKS)
-    dstore = (StoreReader(disparity, DEPTH_GT if source == "depth" else DISPARITY)
-              if disparity is not None and source in DISPARITY_SOURCES else None)  # fmt: skip
+    dstore = StoreReader(disparity, source_schema(source)) if disparity is not None and source in DISPARITY_SOURCES else None
     have = [s for s in fstore.splits if s in mstore.splits and (dstore is None or s in dstore.splits)]
     chosen = splits or have
     ids = {}
