@@ -493,9 +493,9 @@ stages:
       pipeline/__init__.py, pipeline/classes.py, pipeline/store.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py, pipeline/geometry/points.py,
-      pipeline/report/__init__.py, pipeline/report/experiments.py, pipeline/report/figures.py,
-      pipeline/report/paper.py, pipeline/report/results.py, pipeline/report/scenes.py, pipeline/report/tables.py,
-      pipeline/report/write.py,
+      pipeline/report/__init__.py, pipeline/report/budget.py, pipeline/report/experiments.py,
+      pipeline/report/figures.py, pipeline/report/paper.py, pipeline/report/results.py, pipeline/report/scenes.py,
+      pipeline/report/tables.py, pipeline/report/write.py,
       pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/config.py, stages/report.py]
     params:

@@ -154,11 +154,15 @@ def masks_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str
 
 def gap_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str]:
     """The decomposition table's experiments: the full method's with the method's (learned) masks, one row
-    per ``clouds.source``, or every experiment when none is; and a note that says so."""
-    kept = [e for e in exps if ablation_label(e) == FULL_METHOD and e.param("masks.name") in (None, "learned")]
-    if kept and len(kept) < len(exps):
-        return kept, f"only the full method's rows ({FULL_METHOD}) with learned masks: the clouds are the one difference"
-    return list(exps), ""
+    per ``clouds.source``, or every experiment when none is, never a noisy GT depth (``clouds.depth_noise``:
+    :mod:`pipeline.report.budget`'s); and a note that says so."""
+    clean = [e for e in exps if str(e.param("clouds.depth_noise") or "none") == "none"]
+    noisy = ["rows of GT depth with added noise left out: they are the depth-error budget's"] if len(clean) < len(exps) else []
+    kept = [e for e in clean if ablation_label(e) == FULL_METHOD and e.param("masks.name") in (None, "learned")]
+    if kept and len(kept) < len(clean):
+        return kept, "; ".join([f"only the full method's rows ({FULL_METHOD}) with learned masks: the clouds are the "
+                                "one difference", *noisy])  # fmt: skip
+    return clean, "; ".join(noisy)
 
 
 MASK_ROWS = {"learned": "estimated masks (learned)", "labels": "labelled masks (oracle)", "external": "external masks"}

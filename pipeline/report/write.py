@@ -1,5 +1,6 @@
 """Write the report folder: ``report.md`` (every table, the experiments, the figures), one CSV per table,
-``experiments.csv`` (each experiment's name, rev, seed and the params in which they differ) and PNG figures.
+``experiments.csv`` (each experiment's name, rev, seed and the params in which they differ), PNG figures and,
+where the experiments hold GT-depth runs, the depth-error budget (``budget.json``, ``fig_budget.png``).
 
 Each table row names the experiments (and seeds) it pools and the params that set it apart, so every
 cell can be traced to ``dvc exp show`` and the params it ran with. Whatever is absent (no detection
@@ -15,10 +16,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from pipeline.report.budget import budget_figure, budget_markdown, budget_rows, budget_summary
 from pipeline.report.experiments import Experiment
 from pipeline.report.figures import confidence_boxplot, pr_curves
 from pipeline.report.scenes import SceneInputs, scene_figures
 from pipeline.report.tables import build_tables, params_frame
+
+BUDGET_JSON = "budget.json"  # the depth-error budget's numbers (with clouds.source=depth experiments)
+BUDGET_FIGURE = "fig_budget.png"
 
 
 def _stereo_bins(exp: Experiment, plots_dir: Path | None) -> dict[str, list[dict[str, Any]]]:
@@ -69,6 +74,11 @@ def write_report(exps: Sequence[Experiment], out_dir: str | Path, figures_of: Ex
         table.frame.to_csv(out / f"{table.spec.key}.csv")
         summary["tables"].append(table.spec.key)
         md += [table.markdown, f"CSV: `{table.spec.key}.csv`", ""]
+    budget = budget_rows(exps)
+    if budget:  # the depth-error budget: its metrics file, its table and its plot
+        (out / BUDGET_JSON).write_text(json.dumps(budget_summary(budget), indent=1) + "\n")
+        summary["tables"].append("budget")
+        md += [budget_markdown(budget), f"Metrics: `{BUDGET_JSON}`", ""]
     frame = params_frame(exps)
     frame.to_csv(out / "experiments.csv", index=False)
     md += ["### Experiments", "", "Name, revision, seed and the params in which the experiments differ: "
@@ -84,6 +94,8 @@ def write_report(exps: Sequence[Experiment], out_dir: str | Path, figures_of: Ex
             name = f"pr_{cls}.png"
             if pr_curves(cls, curves, rows, out / name):
                 figures.append(name)
+    if budget and budget_figure(budget, out / BUDGET_FIGURE):
+        figures.append(BUDGET_FIGURE)
     if scenes is not None:
         more, why = scene_figures(scenes, out)
         figures += more
