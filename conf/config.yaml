@@ -9,6 +9,7 @@ defaults:
   - clouds: stereo        # stereo (pseudo-LiDAR from disparity) | lidar (the real scans: upper bound)
   - detector: pointrcnn
   - ablation: none        # none | one file per row of the paper's ablation table
+  - study: none           # none | ped_cyc (Table III: the pedestrian and cyclist group, data with more of them)
   - _self_
 
 seed: 0

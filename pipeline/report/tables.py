@@ -60,6 +60,7 @@ def _table_iii(exp: Experiment) -> dict[str, float | None]:
         for metric, name in (("3d", "AP3D"), ("bev", "APBEV")):
             for d in DIFFS:
                 out[f"{cls} {name} {d}"] = ap(exp, cls, "strict", metric, "R40", d)
+        out[f"{cls} AP3D@0.25 moderate"] = ap(exp, cls, "loose", "3d", "R40", "moderate")  # a diagnostic
         out[f"{cls} GT moderate"] = n_valid_gt(exp, cls)
     return out
 
@@ -173,6 +174,18 @@ def masks_label(exp: Experiment) -> str:
     return MASK_ROWS.get(str(name), f"masks {name}")
 
 
+def source_and_masks_label(exp: Experiment) -> str:
+    """Table III's row: the clouds (``clouds.source``), then the test-time masks."""
+    return f"{source_label(exp)}, {masks_label(exp)}"
+
+
+def pedcyc_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str]:
+    """Table III's experiments: every one but noisy GT depth (the budget's), one row per cloud source and masks."""
+    kept = [e for e in exps if str(e.param("clouds.depth_noise") or "none") == "none"]
+    return kept, ("rows of GT depth with added noise left out: they are the depth-error budget's"
+                  if len(kept) < len(exps) else "")  # fmt: skip
+
+
 def method_label(exp: Experiment) -> str:
     """Table II's row: the ablation row, and the masks where they are not the method's own (learned)."""
     name = exp.param("masks.name")
@@ -204,9 +217,12 @@ TABLES = (
               paper.TABLE_II, order=tuple(ABLATION_ROWS.values()),
               note="0.7 IoU = strict, 0.5 IoU = loose (bev, 3d); GT moderate = valid moderate cars evaluated"),
     TableSpec("table_iii", "Table III layout: pedestrian and cyclist AP3D / APBEV (R40, 0.5 IoU), val",
-              _cols(_table_iii), _table_iii, masks_label, paper.TABLE_III,
+              _cols(_table_iii), _table_iii, source_and_masks_label, paper.TABLE_III,
               note="the paper's numbers are KITTI test-server results; ours are on val; rows from params: "
-                   "masks.name"),
+                   "clouds.source (LiDAR the detector's upper bound, completed GT depth a perfect stereo network's, "
+                   "then the network and SGBM: the same detector recipe), masks.name; AP3D@0.25: IoU 0.25, a "
+                   "diagnostic beside the paper's 0.5",
+              select=pedcyc_experiments, order=tuple(SOURCE_ROWS.values())),
     TableSpec("table_iv", "Table IV: ablation, foreground depth and car moderate AP at 0.7 IoU (R11), val",
               _cols(_depth_and_car_moderate), _depth_and_car_moderate, ablation_label, paper.TABLE_IV,
               note="rows from params: stereo.model.split, stereo.loss.alpha > 0 (L_pc), detector.use_confidence; "

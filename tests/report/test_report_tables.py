@@ -109,7 +109,8 @@ def test_table_ii_reads_strict_for_07_and_loose_for_05_at_r11() -> None:
     assert row["Car GT moderate"] == 150
     iii = build_table(_table("table_iii"), exps).frame
     assert iii.iloc[0]["Cyclist AP3D moderate"] == 40.0 + 2 + 1  # class offset 2, R40 +1
-    assert list(iii.index) == ["estimated masks (learned)"]  # the row says which masks, as Table V's
+    assert list(iii.index) == ["our stereo network, estimated masks (learned)"]  # the clouds and the masks
+    assert iii.iloc[0]["Pedestrian AP3D@0.25 moderate"] == 40.0 + 1 + 20 + 1  # loose: IoU 0.25 (+20)
 
 
 def test_oracle_masks_are_table_v_rows_and_table_v_holds_the_full_method_only() -> None:
@@ -253,3 +254,21 @@ def test_a_knob_an_older_run_lacks_is_no_difference_between_rows() -> None:
     frame = build_table(_table("table_gap"), exps).frame
     assert frame.loc["OpenCV SGBM (no training)", "params"] == "clouds.source=sgbm, detector.sampling=None"
     assert "our stereo network (clouds.source=stereo, detector.sampling=half_far)" in frame.index
+
+
+def test_table_iii_holds_a_row_per_cloud_source_in_the_bounds_order() -> None:
+    exps = []
+    for source, base in (("sgbm", 10.0), ("stereo", 20.0), ("lidar", 60.0), ("depth", 50.0)):
+        p = params("none", 0)
+        p["profile"]["stereo_groups"] = ["ped_cyc"]
+        p["clouds"] = {"source": source, "depth_noise": "none"}
+        exps.append(Experiment(f"pc-{source}", "r", p, {"m/detection.json": detection(base)}))
+    noisy = params("none", 0)
+    noisy["clouds"] = {"source": "depth", "depth_noise": "object", "depth_noise_px": 1.0}
+    exps.append(Experiment("pc-noisy", "r", noisy, {"m/detection.json": detection(5.0)}))
+    iii = build_table(_table("table_iii"), exps)
+    assert list(iii.frame.index) == [f"{row}, estimated masks (learned)" for row in (
+        "LiDAR (upper bound)", "completed GT depth (a perfect stereo network)", "our stereo network",
+        "OpenCV SGBM (no training)")]  # fmt: skip
+    assert iii.frame.loc["LiDAR (upper bound), estimated masks (learned)", "Pedestrian AP3D moderate"] == 60.0 + 1 + 1
+    assert "pc-noisy" not in iii.frame["experiments"].str.cat(sep=" ") and "noise left out" in iii.markdown

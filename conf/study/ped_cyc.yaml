@@ -1,0 +1,15 @@
+# @package _global_
+# The paper's Table III: the pedestrian and cyclist group alone (one stereo network and one detector for
+# it, as the paper trains), on synthetic data with more of them, so the val split holds at least 400
+# moderate pedestrians and 250 moderate cyclists (measured on the default val frames: 561 and 365; the
+# default data hold 336 and 158, where AP moves by whole points from one box). The four rows of Table III:
+#   dvc exp run --queue -n pedcyc-<source> -S study=ped_cyc -S clouds=<lidar|depth|stereo|sgbm>
+# On KITTI (data=kitti) the synth keys are unused and only the class group changes.
+profile:
+  stereo_groups: [ped_cyc]
+data:
+  synth:
+    pedestrians_min: 2
+    pedestrians_max: 8
+    cyclists_min: 1
+    cyclists_max: 5

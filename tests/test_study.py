@@ -1,0 +1,37 @@
+"""The studies of conf/study: `-S study=ped_cyc` (the paper's Table III) trains the pedestrian and cyclist
+group alone, on data with more of them, and reaches every stage from the data on; the default is no study."""
+
+from __future__ import annotations
+
+from functools import cache
+from typing import Any
+
+import yaml
+
+from pipeline.report.experiments import flatten
+from stages.compose_params import compose
+from tests.stage_params import stages_reached
+
+
+@cache
+def _params(*overrides: str) -> dict[str, Any]:
+    return yaml.safe_load(compose(list(overrides)))
+
+
+def test_the_default_is_no_study() -> None:
+    assert _params("study=none") == _params()
+
+
+def test_ped_cyc_is_the_group_alone_on_data_with_more_pedestrians_and_cyclists() -> None:
+    default, study = _params(), _params("study=ped_cyc")
+    assert study["profile"]["stereo_groups"] == ["ped_cyc"] and default["profile"]["stereo_groups"] == ["car"]
+    synth, base = study["data"]["synth"], default["data"]["synth"]
+    for cls in ("pedestrians", "cyclists"):
+        assert synth[f"{cls}_min"] > base[f"{cls}_min"] and synth[f"{cls}_max"] > base[f"{cls}_max"]
+    changed = {k for k, v in flatten(study).items() if flatten(default).get(k) != v}
+    assert changed == {"profile.stereo_groups", *(f"data.synth.{c}_{m}" for c in ("pedestrians", "cyclists")
+                                                   for m in ("min", "max"))}  # fmt: skip
+    reached = stages_reached(default, study)  # by params (ingest and the others follow synthesize by their deps)
+    assert {"synthesize", "train_stereo@ped_cyc", "train_detector@ped_cyc", "evaluate"} <= reached
+    lidar = _params("study=ped_cyc", "clouds=lidar")  # a row of Table III's decomposition composes
+    assert lidar["clouds"]["source"] == "lidar" and lidar["profile"]["stereo_groups"] == ["ped_cyc"]
