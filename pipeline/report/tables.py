@@ -61,8 +61,18 @@ def _table_iii(exp: Experiment) -> dict[str, float | None]:
             for d in DIFFS:
                 out[f"{cls} {name} {d}"] = ap(exp, cls, "strict", metric, "R40", d)
         out[f"{cls} AP3D@0.25 moderate"] = ap(exp, cls, "loose", "3d", "R40", "moderate")  # a diagnostic
+        out[f"{cls} mask IoU"] = mask_iou(exp, cls)
         out[f"{cls} GT moderate"] = n_valid_gt(exp, cls)
     return out
+
+
+def mask_iou(exp: Experiment, cls: str) -> float | None:
+    """The val IoU of the test-time masks of class ``cls`` against the GT masks (``masks_gt``): the learned
+    segmenter's from ``segmentation.json``; 1 for the oracle ``masks=labels`` (they are the GT masks)."""
+    name = exp.param("masks.name")
+    if name == "labels":
+        return 1.0
+    return _get(exp.metric_file("segmentation.json"), "iou", cls) if name in (None, "learned") else None
 
 
 def car_stereo(exp: Experiment) -> Any:
@@ -221,7 +231,8 @@ TABLES = (
               note="the paper's numbers are KITTI test-server results; ours are on val; rows from params: "
                    "clouds.source (LiDAR the detector's upper bound, completed GT depth a perfect stereo network's, "
                    "then the network and SGBM: the same detector recipe), masks.name; AP3D@0.25: IoU 0.25, a "
-                   "diagnostic beside the paper's 0.5",
+                   "diagnostic beside the paper's 0.5; mask IoU: the test-time masks' val IoU against the GT "
+                   "masks (1 for the oracle masks=labels)",
               select=pedcyc_experiments, order=tuple(SOURCE_ROWS.values())),
     TableSpec("table_iv", "Table IV: ablation, foreground depth and car moderate AP at 0.7 IoU (R11), val",
               _cols(_depth_and_car_moderate), _depth_and_car_moderate, ablation_label, paper.TABLE_IV,

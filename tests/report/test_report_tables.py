@@ -272,3 +272,10 @@ def test_table_iii_holds_a_row_per_cloud_source_in_the_bounds_order() -> None:
         "OpenCV SGBM (no training)")]  # fmt: skip
     assert iii.frame.loc["LiDAR (upper bound), estimated masks (learned)", "Pedestrian AP3D moderate"] == 60.0 + 1 + 1
     assert "pc-noisy" not in iii.frame["experiments"].str.cat(sep=" ") and "noise left out" in iii.markdown
+    seg = {"iou": {"Pedestrian": 0.09, "Cyclist": 0.23}}
+    learned = Experiment("pc-l", "r", params("none", 0), {"m/detection.json": detection(1.0), "m/segmentation.json": seg})
+    oracle = params("none", 0)
+    oracle["masks"] = {"name": "labels"}
+    masked = build_table(_table("table_iii"), [learned, Experiment("pc-o", "r", oracle, {"m/detection.json": detection(2.0)})])
+    assert masked.frame.loc["our stereo network, estimated masks (learned)", "Pedestrian mask IoU"] == 0.09
+    assert masked.frame.loc["our stereo network, labelled masks (oracle)", "Cyclist mask IoU"] == 1.0
