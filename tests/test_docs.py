@@ -9,7 +9,17 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.report.results import BEGIN, END, gap_table, load_gap, load_metrics, results_block, results_table
+from pipeline.report.results import (
+    BEGIN,
+    END,
+    budget_line,
+    gap_table,
+    load_budget,
+    load_gap,
+    load_metrics,
+    results_block,
+    results_table,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -46,11 +56,24 @@ def test_readme_results_block_is_the_rendered_table() -> None:
     block = text[text.index(BEGIN) : text.index(END) + len(END)]
     gap = load_gap(ROOT / GAP_REPORT / "table_gap.csv")
     assert gap, f"{GAP_REPORT}/table_gap.csv is missing: the README states the default beside its bounds"
-    assert block == results_block(load_metrics(ROOT / "data" / "metrics"), gap, f"{GAP_REPORT}/report.md"), (
+    budget = load_budget(ROOT / GAP_REPORT / "budget.json")
+    assert block == results_block(load_metrics(ROOT / "data" / "metrics"), gap, f"{GAP_REPORT}/report.md", budget), (
         "README's results table is stale: paste results_block(load_metrics('data/metrics'), "
-        f"load_gap('{GAP_REPORT}/table_gap.csv'), '{GAP_REPORT}/report.md') from pipeline.report.results "
-        "between the markers"
+        f"load_gap('{GAP_REPORT}/table_gap.csv'), '{GAP_REPORT}/report.md', load_budget('{GAP_REPORT}/budget.json')) "
+        "from pipeline.report.results between the markers"
     )
+
+
+def test_budget_line_lists_each_noise_model_from_the_clean_point_and_the_references() -> None:
+    def point(kind: str, sigma: float, a: float, b: float) -> dict[str, object]:
+        return {"kind": kind, "sigma_px": sigma, "epe_px": sigma * 0.8, "ap": {"AP3D@0.5": a, "AP3D@0.7": b}}
+
+    summary = {"points": [point("object", 2.0, 10.0, 1.0), point("none", 0.0, 66.0, 40.5), point("object", 0.5, 50.0, 20.0)],
+               "references": [{"label": "OpenCV SGBM", "epe_px": 2.0, "ap": {"AP3D@0.5": 21.1, "AP3D@0.7": 6.9}}]}
+    line = budget_line(summary, "r/budget.json")
+    assert "object noise: 0.00 px 66.0 / 40.5, 0.40 px 50.0 / 20.0, 1.60 px 10.0 / 1.0" in line
+    assert "pixel noise" not in line and "against OpenCV SGBM (2.00 px beyond 20 m) 21.1 / 6.9" in line
+    assert budget_line(None, "x") == "" and budget_line({"points": []}, "x") == ""
 
 
 def test_gap_table_states_the_share_of_the_upper_bound_and_the_missed_targets() -> None:

@@ -231,9 +231,40 @@ def _as_float(value: Any) -> float | None:
         return None
 
 
+def load_budget(path: str | Path) -> dict[str, Any] | None:
+    """A report's ``budget.json`` (:func:`pipeline.report.budget.budget_summary`), or None when absent."""
+    p = Path(path)
+    return json.loads(p.read_text()) if p.is_file() else None
+
+
+def budget_line(summary: Mapping[str, Any] | None, where: str) -> str:
+    """One Markdown bullet of the depth-error budget: per noise model, AP3D@0.5 / @0.7 (car moderate, R40) at
+    each car-pixel EPE, the references at theirs; "" without points."""
+    points = [p for p in (summary or {}).get("points", []) if isinstance(p, Mapping)]
+    if not points:
+        return ""
+
+    def ap(p: Mapping[str, Any]) -> str:
+        cells = p.get("ap") or {}
+        return " / ".join(_fmt(_number(cells.get(k)), 1) for k in ("AP3D@0.5", "AP3D@0.7"))
+
+    clean = [p for p in points if p.get("kind") == "none"]
+    parts = []
+    for model in ("object", "pixel"):
+        pts = clean + sorted((p for p in points if p.get("kind") == model), key=lambda p: p.get("sigma_px") or 0.0)
+        if len(pts) > len(clean):
+            parts.append(f"{model} noise: " + ", ".join(f"{_fmt(_number(p.get('epe_px')), 2)} px {ap(p)}" for p in pts))
+    refs = [f"{r.get('label')} ({_fmt(_number(r.get('epe_px')), 2)} px beyond 20 m) {ap(r)}"
+            for r in (summary or {}).get("references", []) if isinstance(r, Mapping)]  # fmt: skip
+    return (f"- the depth-error budget ({where}): AP3D@0.5 / @0.7 on the GT disparity with noise, at its car-pixel "
+            f"EPE; {'; '.join(parts)}" + (f"; against {', '.join(refs)}" if refs else ""))  # fmt: skip
+
+
 def results_block(metrics: Mapping[str, Any], gap: list[Mapping[str, Any]] | None = None,
-                  gap_where: str = "") -> str:  # fmt: skip
-    """:func:`results_table` (and, with ``gap`` rows, :func:`gap_table` below it) between the :data:`BEGIN`
-    and :data:`END` markers, as the README holds it."""
+                  gap_where: str = "", budget: Mapping[str, Any] | None = None) -> str:  # fmt: skip
+    """:func:`results_table` (and, with ``gap`` rows, :func:`gap_table` below it, with the :func:`budget_line`
+    of ``budget`` under it) between the :data:`BEGIN` and :data:`END` markers, as the README holds it."""
     extra = f"\n{gap_table(gap, gap_where)}" if gap else ""
+    line = budget_line(budget, gap_where.rsplit("/", 1)[0] + "/budget.json" if gap_where else "budget.json")
+    extra += f"{line}\n" if line else ""
     return f"{BEGIN}\n\n{results_table(metrics)}{extra}\n{END}"
