@@ -97,6 +97,10 @@ profile:
     fg_weight: 2.0
     class_balance: 0.5
     class_weight_cap: 10.0
+    focus_crop: 0.0
+    focus_classes:
+    - Pedestrian
+    - Cyclist
     checkpoint_every: 50
     log_every: 5
     num_workers: 0

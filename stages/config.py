@@ -84,6 +84,8 @@ class SegTrainConfig:
     fg_weight: float
     class_balance: float
     class_weight_cap: float
+    focus_crop: float  # probability of a crop centred on a pixel of focus_classes (0: uniform crops only)
+    focus_classes: list[str]
     checkpoint_every: int
     log_every: int
     num_workers: int

@@ -31,7 +31,7 @@ from pipeline.masks.segment import (
 from pipeline.masks.segnet import SegNet, SegNetConfig, save_seg_model
 from pipeline.progress import format_seconds, summary_line
 from pipeline.train import MetricLogger, TrainSchedule, fit, seed_everything
-from stages.config import PathsConfig, ProfileConfig, load_section, read_params, read_seed, stage_parser
+from stages.config import ParamsError, PathsConfig, ProfileConfig, load_section, read_params, read_seed, stage_parser
 
 
 def make_validation(val: SegFrameSet, device: str) -> Any:
@@ -75,10 +75,13 @@ def main(argv: list[str] | None = None) -> None:
     def loss_fn(m: torch.nn.Module, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         return {"total": seg_loss(m(batch["image"]), batch["target"], weight_tensor)}
 
+    if not 0.0 <= cfg.focus_crop <= 1.0:
+        raise ParamsError(f"profile.seg.focus_crop must be a probability in [0, 1], got {cfg.focus_crop}")
+    focus = tuple(config.classes.index(c) for c in cfg.focus_classes if c in config.classes)
     ckpt_dir = Path(paths.checkpoints_dir) / "seg"
     start = time.perf_counter()
     result = fit(model, train_set, loss_fn, schedule, ckpt_dir, logger=MetricLogger(Path(paths.logs_dir) / "seg"),
-                 val_fn=make_validation(val_set, cfg.device), augment=partial(augment_seg, crop=tuple(cfg.crop)),
+                 val_fn=make_validation(val_set, cfg.device), augment=partial(augment_seg, crop=tuple(cfg.crop), focus=cfg.focus_crop, focus_classes=focus),
                  device=cfg.device, run_key={"seg": asdict(cfg), "classes": list(config.classes)},
                  restart_on_mismatch=True, report="train_seg")  # fmt: skip
     seconds = time.perf_counter() - start

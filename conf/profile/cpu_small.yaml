@@ -46,6 +46,8 @@ seg:                        # the segmentation network of masks=learned (stage t
   fg_weight: 2.0            # cross-entropy weight of object classes relative to background
   class_balance: 0.5        # object classes also weighted (n_max / n_c) ** balance by train pixel counts
   class_weight_cap: 10.0    # upper bound of that factor
+  focus_crop: 0.0           # probability of a crop centred on a pixel of focus_classes (small objects seen more often)
+  focus_classes: [Pedestrian, Cyclist]
   checkpoint_every: 50      # steps
   log_every: 5
   num_workers: 0

@@ -81,9 +81,12 @@ class SegFrameSet(Dataset[dict[str, Any]]):
 
 
 def augment_seg(sample: dict[str, Any], rng: np.random.Generator, crop: tuple[int, int] | None,
-                flip: bool = True) -> dict[str, Any]:  # fmt: skip
+                flip: bool = True, focus: float = 0.0, focus_classes: tuple[int, ...] = ()) -> dict[str, Any]:  # fmt: skip
     """Random crop (h, w) (padded with background when the image is smaller) and a horizontal flip with
-    probability 1/2. Returns ``image`` (3, h, w) float32 normalised and ``target`` (h, w) int64."""
+    probability 1/2. With probability ``focus`` (when the target holds a pixel of one of ``focus_classes``,
+    class indices) the crop is centred on a random such pixel instead (moved inside the image): small
+    classes are seen more often. ``focus`` 0 draws nothing extra (the same crops as without it). Returns
+    ``image`` (3, h, w) float32 normalised and ``target`` (h, w) int64."""
     image, target = sample["image"], sample["target"]
     h, w = target.shape
     ch, cw = crop if crop is not None else (h, w)
@@ -91,11 +94,27 @@ def augment_seg(sample: dict[str, Any], rng: np.random.Generator, crop: tuple[in
         image = np.pad(image, ((0, max(ch - h, 0)), (0, max(cw - w, 0)), (0, 0)), mode="edge")
         target = np.pad(target, ((0, max(ch - h, 0)), (0, max(cw - w, 0))))
         h, w = target.shape
-    y0, x0 = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
+    centre = _focus_pixel(target, rng, focus, focus_classes) if focus > 0 else None
+    if centre is None:
+        y0, x0 = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
+    else:
+        y0, x0 = min(max(centre[0] - ch // 2, 0), h - ch), min(max(centre[1] - cw // 2, 0), w - cw)
     image, target = image[y0 : y0 + ch, x0 : x0 + cw], target[y0 : y0 + ch, x0 : x0 + cw]
     if flip and rng.random() < 0.5:
         image, target = image[:, ::-1], target[:, ::-1]
     return {"image": normalize_image(np.ascontiguousarray(image)), "target": torch.from_numpy(np.ascontiguousarray(target))}
+
+
+def _focus_pixel(target: np.ndarray, rng: np.random.Generator, focus: float,
+                 classes: tuple[int, ...]) -> tuple[int, int] | None:  # fmt: skip
+    """(row, col) of a random pixel of ``classes`` in ``target`` with probability ``focus``, else None."""
+    if rng.random() >= focus:
+        return None
+    rows, cols = np.nonzero(np.isin(target, classes))
+    if len(rows) == 0:
+        return None
+    k = int(rng.integers(0, len(rows)))
+    return int(rows[k]), int(cols[k])
 
 
 def class_pixel_counts(dataset: SegFrameSet) -> np.ndarray:

@@ -90,6 +90,27 @@ def test_augment_crops_pads_and_flips_consistently() -> None:
     assert big["target"].shape == (8, 10)
 
 
+def test_focus_crops_hold_the_small_class_and_focus_zero_draws_the_same_crops() -> None:
+    img = np.zeros((40, 60, 3), np.uint8)
+    target = np.zeros((40, 60), np.int64)
+    target[30:33, 50:52] = 4  # a pedestrian of 6 pixels in a corner
+    img[30:33, 50:52, 1] = 200
+    uniform, focused = np.random.default_rng(3), np.random.default_rng(3)
+    seen = 0
+    for _ in range(20):
+        s = augment_seg({"image": img, "target": target}, focused, (10, 12), flip=False, focus=1.0, focus_classes=(4,))
+        assert (s["target"] == 4).any()  # every crop holds the pedestrian (moved inside the image)
+        seen += int((augment_seg({"image": img, "target": target}, uniform, (10, 12), flip=False)["target"] == 4).any())
+    assert seen < 20  # uniform crops miss it
+    a, b = np.random.default_rng(5), np.random.default_rng(5)
+    for _ in range(5):  # focus 0 draws nothing extra: bit-identical crops to the plain call
+        x = augment_seg({"image": img, "target": target}, a, (10, 12), focus=0.0, focus_classes=(4,))
+        y = augment_seg({"image": img, "target": target}, b, (10, 12))
+        assert torch.equal(x["target"], y["target"]) and torch.equal(x["image"], y["image"])
+    none = augment_seg({"image": img, "target": np.zeros((40, 60), np.int64)}, a, (10, 12), focus=1.0, focus_classes=(4,))
+    assert none["target"].shape == (10, 12)  # no such pixel: a uniform crop
+
+
 def test_model_file_round_trip(tmp_path: Path) -> None:
     torch.manual_seed(0)
     net = SegNet(SegNetConfig(CLASSES, width=0.125, levels=2)).eval()
