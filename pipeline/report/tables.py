@@ -63,6 +63,8 @@ def _table_iii(exp: Experiment) -> dict[str, float | None]:
         out[f"{cls} AP3D@0.25 moderate"] = ap(exp, cls, "loose", "3d", "R40", "moderate")  # a diagnostic
         out[f"{cls} mask IoU"] = mask_iou(exp, cls)
         out[f"{cls} GT moderate"] = n_valid_gt(exp, cls)
+    if all(v is None for k, v in out.items() if "AP" in k):  # a run that detected no pedestrian or cyclist
+        return dict.fromkeys(out)
     return out
 
 

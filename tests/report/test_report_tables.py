@@ -279,3 +279,5 @@ def test_table_iii_holds_a_row_per_cloud_source_in_the_bounds_order() -> None:
     masked = build_table(_table("table_iii"), [learned, Experiment("pc-o", "r", oracle, {"m/detection.json": detection(2.0)})])
     assert masked.frame.loc["our stereo network, estimated masks (learned)", "Pedestrian mask IoU"] == 0.09
     assert masked.frame.loc["our stereo network, labelled masks (oracle)", "Cyclist mask IoU"] == 1.0
+    cars_only = Experiment("c", "r", params("none", 0), {"m/segmentation.json": seg})  # a mask IoU, no ped AP
+    assert build_table(_table("table_iii"), [cars_only]).skipped
