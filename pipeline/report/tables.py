@@ -123,7 +123,10 @@ def source_of(exp: Experiment) -> str:
 
 
 def source_label(exp: Experiment) -> str:
-    return SOURCE_ROWS.get(source_of(exp), f"clouds {source_of(exp)}")
+    """The clouds' row name (:data:`SOURCE_ROWS`), with the noise a GT-depth run adds (``clouds.depth_noise``)."""
+    label = SOURCE_ROWS.get(source_of(exp), f"clouds {source_of(exp)}")
+    noise = str(exp.param("clouds.depth_noise") or "none")
+    return label if noise == "none" else f"{label} + {noise} noise of {exp.param('clouds.depth_noise_px')} px"
 
 
 def _stereo_clouds(exps: Sequence[Experiment]) -> list[Experiment]:

@@ -82,6 +82,8 @@ def test_the_gap_table_leaves_noisy_depth_out_and_the_report_writes_the_budget(t
     names = set(gap.frame["experiments"].str.cat(sep=" ").split())
     assert "depth-s0" in names and not names & {"obj050", "obj200", "pix100"}
     assert "noise left out" in gap.markdown
+    ii = build_table(next(t for t in TABLES if t.key == "table_ii"), exps).frame  # Table II names the noise
+    assert "+ confidence (CG-Stereo), clouds: completed GT depth (a perfect stereo network) + object noise of 0.5 px" in ii.index
     summary = write_report(exps, tmp_path / "report")
     assert "budget" in summary["tables"] and "fig_budget.png" in summary["figures"]
     written = json.loads((tmp_path / "report" / "budget.json").read_text())
