@@ -76,6 +76,13 @@ def test_budget_line_lists_each_noise_model_from_the_clean_point_and_the_referen
     assert budget_line(None, "x") == "" and budget_line({"points": []}, "x") == ""
 
 
+def test_a_truncated_budget_json_is_an_error_naming_the_file(tmp_path: Path) -> None:
+    (tmp_path / "budget.json").write_text('{"points": [')
+    with pytest.raises(ValueError, match="budget.json: not a budget.json"):
+        load_budget(tmp_path / "budget.json")
+    assert load_budget(tmp_path / "absent.json") is None
+
+
 def test_gap_table_states_the_share_of_the_upper_bound_and_the_missed_targets() -> None:
     def row(name: str, ap5: float, ap7: float, sd: str = "") -> dict[str, str]:
         return {"row": name, "source": "ours", "AP3D@0.5 moderate R40": str(ap5), "AP3D@0.5 moderate R40 sd": sd,

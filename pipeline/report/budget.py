@@ -31,7 +31,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pipeline.report.experiments import Experiment, row_params  # noqa: E402
-from pipeline.report.tables import FULL_METHOD, ablation_label, ap, car_stereo, source_of  # noqa: E402
+from pipeline.report.tables import FULL_METHOD, ablation_label, ap, car_stereo, depth_noise, source_of  # noqa: E402
 
 #: E|N(0, 1)|: the mean absolute value of a standard Gaussian, sqrt(2 / pi)
 MEAN_ABS_GAUSSIAN = math.sqrt(2.0 / math.pi)
@@ -61,7 +61,7 @@ class BudgetRow:
 
 def noise_of(exp: Experiment) -> tuple[str, float]:
     """``(model, sigma_px)`` of a ``clouds.source=depth`` experiment; ``("none", 0.0)`` without noise."""
-    model = str(exp.param("clouds.depth_noise") or "none")
+    model = depth_noise(exp)
     sigma = float(exp.param("clouds.depth_noise_px") or 0.0)
     return ("none", 0.0) if model == "none" or sigma <= 0 else (model, sigma)
 

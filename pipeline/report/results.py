@@ -234,7 +234,15 @@ def _as_float(value: Any) -> float | None:
 def load_budget(path: str | Path) -> dict[str, Any] | None:
     """A report's ``budget.json`` (:func:`pipeline.report.budget.budget_summary`), or None when absent."""
     p = Path(path)
-    return json.loads(p.read_text()) if p.is_file() else None
+    if not p.is_file():
+        return None
+    try:
+        data = json.loads(p.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{p}: not a budget.json (line {err.lineno}: {err.msg})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{p}: a budget.json holds an object, got {type(data).__name__}")
+    return data
 
 
 def budget_line(summary: Mapping[str, Any] | None, where: str) -> str:

@@ -122,10 +122,15 @@ def source_of(exp: Experiment) -> str:
     return str(exp.param("clouds.source") or "stereo")
 
 
+def depth_noise(exp: Experiment) -> str:
+    """The noise model a GT-depth run adds to its disparity (``clouds.depth_noise``; ``none`` when unset)."""
+    return str(exp.param("clouds.depth_noise") or "none")
+
+
 def source_label(exp: Experiment) -> str:
     """The clouds' row name (:data:`SOURCE_ROWS`), with the noise a GT-depth run adds (``clouds.depth_noise``)."""
     label = SOURCE_ROWS.get(source_of(exp), f"clouds {source_of(exp)}")
-    noise = str(exp.param("clouds.depth_noise") or "none")
+    noise = depth_noise(exp)
     return label if noise == "none" else f"{label} + {noise} noise of {exp.param('clouds.depth_noise_px')} px"
 
 
@@ -172,7 +177,7 @@ def gap_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str]:
     """The decomposition table's experiments: the full method's with the method's (learned) masks, one row
     per ``clouds.source``, or every experiment when none is, never a noisy GT depth (``clouds.depth_noise``:
     :mod:`pipeline.report.budget`'s); and a note that says so."""
-    clean = [e for e in exps if str(e.param("clouds.depth_noise") or "none") == "none"]
+    clean = [e for e in exps if depth_noise(e) == "none"]
     noisy = ["rows of GT depth with added noise left out: they are the depth-error budget's"] if len(clean) < len(exps) else []
     kept = [e for e in clean if ablation_label(e) == FULL_METHOD and e.param("masks.name") in (None, "learned")]
     if kept and len(kept) < len(clean):
@@ -196,7 +201,7 @@ def source_and_masks_label(exp: Experiment) -> str:
 
 def pedcyc_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], str]:
     """Table III's experiments: every one but noisy GT depth (the budget's), one row per cloud source and masks."""
-    kept = [e for e in exps if str(e.param("clouds.depth_noise") or "none") == "none"]
+    kept = [e for e in exps if depth_noise(e) == "none"]
     return kept, ("rows of GT depth with added noise left out: they are the depth-error budget's"
                   if len(kept) < len(exps) else "")  # fmt: skip
 
