@@ -104,9 +104,7 @@ stages:
         pipeline/stereo/model.py, pipeline/stereo/persist.py, pipeline/stereo/training.py,
         pipeline/stereo/training_data.py,
         pipeline/synth/__init__.py, pipeline/synth/config.py,
-        pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
-        pipeline/train/distributed.py, pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py,
-        pipeline/train/seeding.py,
+        pipeline/train,
         stages/__init__.py, stages/config.py, stages/train_stereo.py]
       params:
         - seed
@@ -138,15 +136,9 @@ stages:
         pipeline/geometry/frames.py,
         pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
         pipeline/masks/__init__.py, pipeline/masks/gt.py,
-        pipeline/stereo/__init__.py, pipeline/stereo/backbone.py, pipeline/stereo/checkpoint.py,
-        pipeline/stereo/config.py, pipeline/stereo/correlation.py, pipeline/stereo/decoder.py,
-        pipeline/stereo/density.py, pipeline/stereo/images.py, pipeline/stereo/inference.py, pipeline/stereo/losses.py,
-        pipeline/stereo/model.py, pipeline/stereo/persist.py, pipeline/stereo/run.py, pipeline/stereo/training.py,
-        pipeline/stereo/training_data.py,
+        pipeline/stereo,
         pipeline/synth/__init__.py, pipeline/synth/config.py,
-        pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
-        pipeline/train/distributed.py, pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py,
-        pipeline/train/seeding.py,
+        pipeline/train,
         stages/__init__.py, stages/config.py, stages/fanout.py, stages/infer_stereo.py]
       params:
         - fanout
@@ -169,14 +161,9 @@ stages:
       pipeline/geometry/frames.py,
       pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
       pipeline/masks/__init__.py, pipeline/masks/gt.py,
-      pipeline/stereo/__init__.py, pipeline/stereo/backbone.py, pipeline/stereo/checkpoint.py,
-      pipeline/stereo/config.py, pipeline/stereo/correlation.py, pipeline/stereo/decoder.py,
-      pipeline/stereo/density.py, pipeline/stereo/images.py, pipeline/stereo/inference.py, pipeline/stereo/losses.py,
-      pipeline/stereo/model.py, pipeline/stereo/persist.py, pipeline/stereo/run.py, pipeline/stereo/training.py,
-      pipeline/stereo/training_data.py,
+      pipeline/stereo,
       pipeline/synth/__init__.py, pipeline/synth/config.py,
-      pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py, pipeline/train/distributed.py,
-      pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py, pipeline/train/seeding.py,
+      pipeline/train,
       stages/__init__.py, stages/config.py, stages/fanout.py, stages/infer_stereo.py]
     params:
       - fanout
@@ -218,8 +205,7 @@ stages:
       pipeline/__init__.py, pipeline/classes.py, pipeline/progress.py, pipeline/store.py,
       pipeline/masks/__init__.py, pipeline/masks/segment.py, pipeline/masks/segnet.py,
       pipeline/synth/__init__.py, pipeline/synth/config.py,
-      pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py, pipeline/train/distributed.py,
-      pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py, pipeline/train/seeding.py,
+      pipeline/train,
       stages/__init__.py, stages/config.py, stages/train_seg.py]
     params:
       - seed
@@ -242,9 +228,7 @@ stages:
         pipeline/__init__.py, pipeline/classes.py, pipeline/jsonio.py, pipeline/progress.py, pipeline/store.py,
         pipeline/masks/__init__.py, pipeline/masks/segment.py, pipeline/masks/segnet.py,
         pipeline/synth/__init__.py, pipeline/synth/config.py,
-        pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
-        pipeline/train/distributed.py, pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py,
-        pipeline/train/seeding.py,
+        pipeline/train,
         stages/__init__.py, stages/config.py, stages/segment.py]
       params:
         - masks.name
@@ -288,7 +272,7 @@ stages:
         "${paths.disparity_dir}_sgbm.zarr",
         pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py,
         pipeline/progress.py, pipeline/shards.py, pipeline/store.py,
-        pipeline/clouds/__init__.py, pipeline/clouds/build.py, pipeline/clouds/kernels.py, pipeline/clouds/metrics.py,
+        pipeline/clouds,
         pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py, pipeline/eval/sgbm_store.py,
         pipeline/eval/stereo_baselines.py,
         pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
@@ -315,7 +299,7 @@ stages:
       "${paths.disparity_dir}_sgbm.zarr", "${paths.clouds_dir}_shards",
       pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/jsonio.py, pipeline/parallel.py,
       pipeline/progress.py, pipeline/shards.py, pipeline/store.py,
-      pipeline/clouds/__init__.py, pipeline/clouds/build.py, pipeline/clouds/kernels.py, pipeline/clouds/metrics.py,
+      pipeline/clouds,
       pipeline/eval/__init__.py, pipeline/eval/kitti.py, pipeline/eval/kitti_match.py, pipeline/eval/sgbm_store.py,
       pipeline/eval/stereo_baselines.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
@@ -366,9 +350,7 @@ stages:
         pipeline/geometry/frames.py, pipeline/geometry/iou.py,
         pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
         pipeline/synth/__init__.py, pipeline/synth/config.py,
-        pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
-        pipeline/train/distributed.py, pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py,
-        pipeline/train/seeding.py,
+        pipeline/train,
         stages/__init__.py, stages/config.py, stages/detector_common.py, stages/train_detector.py]
       params:
         - seed
@@ -404,8 +386,7 @@ stages:
       pipeline/geometry/frames.py, pipeline/geometry/iou.py,
       pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
       pipeline/synth/__init__.py, pipeline/synth/config.py,
-      pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py, pipeline/train/distributed.py,
-      pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py, pipeline/train/seeding.py,
+      pipeline/train,
       stages/__init__.py, stages/config.py, stages/detect.py, stages/detector_common.py, stages/fanout.py]
     params:
       - seed
@@ -436,9 +417,7 @@ stages:
         pipeline/geometry/frames.py, pipeline/geometry/iou.py,
         pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
         pipeline/synth/__init__.py, pipeline/synth/config.py,
-        pipeline/train/__init__.py, pipeline/train/checkpoint.py, pipeline/train/data.py,
-        pipeline/train/distributed.py, pipeline/train/errors.py, pipeline/train/live.py, pipeline/train/loop.py,
-        pipeline/train/seeding.py,
+        pipeline/train,
         stages/__init__.py, stages/config.py, stages/detect.py, stages/detector_common.py, stages/fanout.py]
       params:
         - fanout
@@ -493,9 +472,7 @@ stages:
       pipeline/__init__.py, pipeline/classes.py, pipeline/store.py,
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py, pipeline/geometry/points.py,
-      pipeline/report/__init__.py, pipeline/report/budget.py, pipeline/report/experiments.py,
-      pipeline/report/figures.py, pipeline/report/paper.py, pipeline/report/results.py, pipeline/report/scenes.py,
-      pipeline/report/tables.py, pipeline/report/write.py,
+      pipeline/report,
       pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/config.py, stages/report.py]
     params:

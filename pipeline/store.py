@@ -11,7 +11,9 @@ Every stage output is one zarr v3 store (a directory ``*.zarr``) laid out as::
 
 Chunks hold one frame (maps) or a block of rows (ragged, per-frame records) and are grouped into
 shards of about ``shard_bytes`` uncompressed, so a store of thousands of frames is tens of files (DVC
-hashes every file). Writers stream frames in order and keep at most one shard per array in memory.
+hashes every file). Chunk keys join their indices with ``.`` (``left/c.0.0.0.0``), so an array's shards
+lie in the array's own folder: DVC walks every folder of a dependency each time it asks for status,
+and ``/`` keys would add one folder per dimension. Writers stream frames in order and keep at most one shard per array in memory.
 A writer builds the store at a hidden temporary path and renames it into place on success, so a killed
 stage never leaves a half store at the declared path.
 
@@ -35,6 +37,7 @@ import numpy as np
 import zarr
 
 DEFAULT_SHARD_BYTES = 256 * 2**20
+CHUNK_KEY_ENCODING: dict[str, Any] = {"name": "default", "separator": "."}
 _RAGGED_CHUNK_ROWS = 1 << 16
 
 
@@ -151,7 +154,8 @@ class SplitWriter:
             per_shard = min(per_shard, -(-shape[0] // chunk[0]) * chunk[0])
         shards = (per_shard, *chunk[1:])
         self.arrays[name] = self.group.create_array(
-            name, shape=shape, chunks=chunk, shards=shards, dtype=dtype, fill_value=fill
+            name, shape=shape, chunks=chunk, shards=shards, dtype=dtype, fill_value=fill,
+            chunk_key_encoding=CHUNK_KEY_ENCODING,
         )
         self.buffers[name] = _Buffer()
         self.shard_rows[name] = per_shard
@@ -292,7 +296,7 @@ class SplitWriter:
                 self._push(name, np.zeros((0,)), final=True)
         for name, off in self.offsets.items():
             self.group.create_array(f"{name}/offsets", data=np.asarray(off, dtype=np.int64),
-                                    chunks=(max(len(off), 1),))  # fmt: skip
+                                    chunks=(max(len(off), 1),), chunk_key_encoding=CHUNK_KEY_ENCODING)  # fmt: skip
         self.group.attrs["frame_ids"] = self.frame_ids
 
 

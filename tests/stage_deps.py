@@ -9,8 +9,8 @@ After a change to what a stage imports, bring every stage's code deps in ``dvc.y
     python -m tests.stage_deps --write
 
 It rewrites only the ``deps:`` entries inside ``pipeline/`` and ``stages/`` (the data deps, written by
-hand, stay first and as they are; a folder dep stays a folder while the stage imports every module in
-it) and lays the list out one package per line. ``--check`` exits non-zero when ``dvc.yaml`` is not
+hand, stay first and as they are; a package folder whose every module the stage imports is written as
+the folder, which DVC records as one entry of ``dvc.lock``) and lays the list out one package per line. ``--check`` exits non-zero when ``dvc.yaml`` is not
 what ``--write`` would make of it (the test does the same).
 """
 
@@ -115,10 +115,11 @@ def package_files(folder: str, root: Path = ROOT) -> list[str]:
     return sorted(f.relative_to(root).as_posix() for f in (root / folder).rglob("*.py"))
 
 
-def code_entries(closure: set[str], declared: list[str], root: Path = ROOT) -> list[str]:
-    """The code deps of a stage whose modules are ``closure``: its files, except that a folder it already
-    declares stays one while the stage imports every module in it. Ordered by folder, then name."""
-    folders = [d for d in declared if (root / d).is_dir() and set(package_files(d, root)) <= closure]
+def code_entries(closure: set[str], root: Path = ROOT) -> list[str]:
+    """The code deps of a stage whose modules are ``closure``: its files, except that a package folder
+    (``pipeline/<name>``) whose every module is in ``closure`` is one entry. Ordered by folder, then name."""
+    candidates = sorted({f.rsplit("/", 2)[0] + "/" + f.rsplit("/", 2)[1] for f in closure if f.count("/") >= 2})
+    folders = [d for d in candidates if set(package_files(d, root)) <= closure]
     files = [f for f in closure if not covered(f, folders)]
     return sorted(folders + files, key=lambda d: (d if d in folders else d.rpartition("/")[0], d))
 
@@ -167,7 +168,7 @@ def render(text: str, root: Path = ROOT) -> str:
             continue
         declared = yaml.safe_load(yaml.serialize(fields["deps"][1])) or [] if "deps" in fields else []
         data = [d for d in declared if not is_code(d)]
-        code = code_entries(import_closure(match.group(1), root), [d.rstrip("/") for d in declared if is_code(d)], root)
+        code = code_entries(import_closure(match.group(1), root), root)
         if "deps" in fields:
             k, v = fields["deps"]
             if v.start_mark.index < k.end_mark.index:

@@ -96,6 +96,7 @@ def test_write_brings_stale_deps_to_the_import_closure(tmp_path: Path) -> None:
         "stages/__init__.py": '"""s"""\n',
         "stages/run.py": "from pipeline.geo import boxes\nfrom pipeline import io\n",
         "stages/other.py": "import pipeline.io\n",
+        "stages/third.py": "import pipeline.geo.boxes\n",
         "pipeline/__init__.py": '"""p"""\n',
         "pipeline/io.py": "x = 1\n",
         "pipeline/unused.py": "x = 1\n",
@@ -120,6 +121,9 @@ stages:
       cmd: python -m stages.other
       outs:
         - ${item}
+  third:
+    cmd: python -m stages.third
+    deps: [pipeline/geo/boxes.py, pipeline/geo/frames.py]
 """
     new = render(text, tmp_path)
     stages = yaml.safe_load(new)["stages"]
@@ -128,6 +132,8 @@ stages:
         "stages/__init__.py", "stages/run.py",
     ]  # fmt: skip
     assert stages["other"]["do"]["deps"] == ["pipeline/__init__.py", "pipeline/io.py", "stages/__init__.py", "stages/other.py"]
+    # A package it imports whole becomes one folder entry, though it was written as files.
+    assert stages["third"]["deps"] == ["pipeline/__init__.py", "pipeline/geo", "stages/__init__.py", "stages/third.py"]
     assert stages["run"]["outs"] == ["out"] and stages["other"]["do"]["outs"] == ["${item}"]
     assert new.startswith("# comment\n") and "# kept" in new
     assert render(new, tmp_path) == new  # written once, current after

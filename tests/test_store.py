@@ -143,6 +143,11 @@ def test_thousands_of_frames_are_few_files(tmp_path: Path) -> None:
             w.write(i, left=np.full((6, 9, 3), i % 7, np.uint8), right=np.full((6, 9, 3), i % 5, np.uint8),
                     calib=np.full(81, float(i)), lidar=np.full((5, 4), 1.0, np.float32))
     assert count_files(path) < 40
+    # Shards are files of their array's folder: no chunk folders below it (DVC walks every folder).
+    array_dirs = {p.parent for p in path.rglob("zarr.json") if '"node_type": "array"' in p.read_text()}
+    chunk_files = [p for p in path.rglob("c*") if p.is_file()]
+    assert chunk_files and all(p.parent in array_dirs for p in chunk_files)
+    assert not [p for p in path.rglob("*") if p.is_dir() and p.name == "c"]
     split = StoreReader(path, FRAMES).split("train")
     assert split.frame("calib", 7480)[0] == 7480.0
     assert split.map("left", 7000)[0, 0, 0] == 7000 % 7
