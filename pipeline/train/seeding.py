@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import random
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -81,6 +82,17 @@ def seed_worker(worker_id: int) -> None:
     random.seed(worker_seed)
 
 
+def _use_deterministic_algorithms(mode: bool, warn_only: bool) -> None:
+    """``torch.use_deterministic_algorithms(mode, warn_only=warn_only)``, without its import of
+    ``torch._inductor`` (1-2 s of every training process's start) when nothing has loaded it: that import
+    only sets inductor's own flag, which ``torch.compile`` alone reads, and this project compiles nothing.
+    Where inductor is loaded, the public function sets both."""
+    if "torch._inductor.config" in sys.modules:
+        torch.use_deterministic_algorithms(mode, warn_only=warn_only)
+    else:
+        torch._C._set_deterministic_algorithms(mode, warn_only=warn_only)
+
+
 @contextmanager
 def deterministic_mode(enabled: bool = True, warn_only: bool = True, cuda: bool = False) -> Iterator[None]:
     """Select deterministic kernels inside the block, restoring the previous settings after it.
@@ -105,12 +117,12 @@ def deterministic_mode(enabled: bool = True, warn_only: bool = True, cuda: bool 
     )
     if cuda:
         os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
-    torch.use_deterministic_algorithms(True, warn_only=warn_only)
+    _use_deterministic_algorithms(True, warn_only)
     torch.backends.cudnn.deterministic = True
     torch.backends.cudnn.benchmark = False
     try:
         yield
     finally:
-        torch.use_deterministic_algorithms(previous[0], warn_only=previous[1])
+        _use_deterministic_algorithms(previous[0], previous[1])
         torch.backends.cudnn.deterministic = previous[2]
         torch.backends.cudnn.benchmark = previous[3]

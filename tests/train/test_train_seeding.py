@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+import sys
 
 import numpy as np
 import pytest
@@ -82,3 +83,25 @@ def test_deterministic_mode_disabled_changes_nothing() -> None:
     before = torch.are_deterministic_algorithms_enabled()
     with deterministic_mode(enabled=False):
         assert torch.are_deterministic_algorithms_enabled() == before
+
+
+@pytest.mark.parametrize("inductor_loaded", [False, True])
+def test_deterministic_mode_sets_the_same_flags_with_or_without_inductor(
+    inductor_loaded: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Without torch._inductor loaded, the flags are set on torch's core and inductor stays unloaded (its
+    import costs a training process 1-2 s); with it loaded, the public function sets inductor's flag too."""
+    if inductor_loaded:
+        import torch._inductor.config as inductor_config
+
+        monkeypatch.setattr(inductor_config, "deterministic", False)
+    else:
+        monkeypatch.delitem(sys.modules, "torch._inductor.config", raising=False)
+    before = torch.are_deterministic_algorithms_enabled()
+    with deterministic_mode(warn_only=False):
+        assert torch.are_deterministic_algorithms_enabled()
+        assert not torch.is_deterministic_algorithms_warn_only_enabled()
+        assert ("torch._inductor.config" in sys.modules) is inductor_loaded
+        if inductor_loaded:
+            assert sys.modules["torch._inductor.config"].deterministic is True
+    assert torch.are_deterministic_algorithms_enabled() == before
