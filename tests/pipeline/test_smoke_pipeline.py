@@ -306,9 +306,10 @@ def test_a_training_run_seen_before_is_restored_from_the_run_cache(project: Path
     models = ("data/models/stereo/car.pt", "data/models/seg.pt", "data/models/detector/car.pt")
     try:
         before = {m: (project / m).read_bytes() for m in models}  # the defaults, seed 0 (the fixture)
-        # the training stages (and what they read) at seed 1; the stages after them keep the defaults' outputs
-        out = _run(["dvc", "exp", "run", *[arg for o in [*TINY, "seed=1"] for arg in ("-S", o)], *sorted(training)],
-                   project)  # fmt: skip
+        # the training stages alone (--single-item) at seed 1, each on the inputs the defaults' run left; the
+        # stages between and after them keep the defaults' outputs
+        out = _run(["dvc", "exp", "run", *[arg for o in [*TINY, "seed=1"] for arg in ("-S", o)], "--single-item",
+                    *sorted(training)], project)  # fmt: skip
         assert training <= set(re.findall(r"Running stage '([^']+)'", out)), out
         assert any((project / m).read_bytes() != before[m] for m in models)
         out = _run(["dvc", "exp", "run", *[arg for o in TINY for arg in ("-S", o)]], project)
