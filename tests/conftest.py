@@ -19,10 +19,11 @@ Tr_imu_to_velo: 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.086
 """
 
 
-# The xdist groups (one work unit each under --dist loadgroup) that start first, in this order: the two halves
-# of the smoke run first on the two workers (the second waits for the first's build after the kill tests), then
-# the other module fixtures. Every other test follows, in collection order.
-FIRST = ("smoke", "kill", "fanout", "smoke-overrides", "detector_stages", "stereo_stages", "submission")
+# The xdist groups (one work unit each under --dist loadgroup) that start first, in this order: the smoke run's
+# build and checks on one worker; on the other, the kill, fan-out and detector-stage tests (about as long as the
+# build) and then the smoke run's second half, which needs the build; then the other module fixtures. Every
+# other test follows, in collection order.
+FIRST = ("smoke", "kill", "fanout", "detector_stages", "smoke-overrides", "stereo_stages", "submission")
 
 
 def pytest_configure(config: pytest.Config) -> None:
