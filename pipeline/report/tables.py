@@ -63,9 +63,23 @@ def _table_iii(exp: Experiment) -> dict[str, float | None]:
         out[f"{cls} AP3D@0.25 moderate"] = ap(exp, cls, "loose", "3d", "R40", "moderate")  # a diagnostic
         out[f"{cls} mask IoU"] = mask_iou(exp, cls)
         out[f"{cls} GT moderate"] = n_valid_gt(exp, cls)
+    out["clouds fg EPE px"] = clouds_fg_epe(exp)
     if all(v is None for k, v in out.items() if "AP" in k):  # a run that detected no pedestrian or cyclist
         return dict.fromkeys(out)
     return out
+
+
+def clouds_fg_epe(exp: Experiment) -> float | None:
+    """The val foreground EPE (px) of the disparity a run's clouds are made of, for its first stereo group
+    (``stereo.json``): the network's (``clouds.source=stereo``) or SGBM's (``sgbm``); None for LiDAR and the
+    completed GT depth (their clouds are not made of an estimated disparity)."""
+    stereo = exp.metric_file("stereo.json")
+    source = source_of(exp)
+    if source == "stereo":
+        return _get(stereo, "epe_subsets", "fg")
+    if source == "sgbm":
+        return _get(stereo, "baselines", "sgbm", "epe_subsets", "fg")
+    return None
 
 
 def mask_iou(exp: Experiment, cls: str) -> float | None:
@@ -242,7 +256,8 @@ TABLES = (
                    "clouds.source (LiDAR the detector's upper bound, completed GT depth a perfect stereo network's, "
                    "then the network and SGBM: the same detector recipe), masks.name; AP3D@0.25: IoU 0.25, a "
                    "diagnostic beside the paper's 0.5; mask IoU: the test-time masks' val IoU against the GT "
-                   "masks (1 for the oracle masks=labels)",
+                   "masks (1 for the oracle masks=labels); clouds fg EPE: the val foreground EPE of the disparity "
+                   "the clouds are made of (the network's or SGBM's, stereo.json)",
               select=pedcyc_experiments, order=tuple(SOURCE_ROWS.values())),
     TableSpec("table_iv", "Table IV: ablation, foreground depth and car moderate AP at 0.7 IoU (R11), val",
               _cols(_depth_and_car_moderate), _depth_and_car_moderate, ablation_label, paper.TABLE_IV,

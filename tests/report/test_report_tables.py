@@ -279,5 +279,12 @@ def test_table_iii_holds_a_row_per_cloud_source_in_the_bounds_order() -> None:
     masked = build_table(_table("table_iii"), [learned, Experiment("pc-o", "r", oracle, {"m/detection.json": detection(2.0)})])
     assert masked.frame.loc["our stereo network, estimated masks (learned)", "Pedestrian mask IoU"] == 0.09
     assert masked.frame.loc["our stereo network, labelled masks (oracle)", "Cyclist mask IoU"] == 1.0
+    # each row's depth error: the network's or SGBM's foreground EPE, none for LiDAR and GT depth
+    fg = {"epe_subsets": {"fg": 13.2}, "baselines": {"sgbm": {"epe_subsets": {"fg": 3.1}}}}
+    with_epe = [Experiment(e.name, e.rev, e.params, {**e.metrics, "m/stereo.json": fg}) for e in exps[:4]]
+    epe = build_table(_table("table_iii"), with_epe).frame["clouds fg EPE px"]
+    assert epe.dropna().to_dict() == {
+        "our stereo network, estimated masks (learned)": 13.2, "OpenCV SGBM (no training), estimated masks (learned)": 3.1,
+    }  # fmt: skip
     cars_only = Experiment("c", "r", params("none", 0), {"m/segmentation.json": seg})  # a mask IoU, no ped AP
     assert build_table(_table("table_iii"), [cars_only]).skipped
