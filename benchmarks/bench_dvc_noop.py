@@ -5,6 +5,7 @@ and a no-op `dvc repro`, on a tiny pipeline whose outputs all exist.
     python benchmarks/bench_dvc_noop.py --state /tmp/tiny      # build it there once, reuse it after
     python benchmarks/bench_dvc_noop.py --state /tmp/tiny --sync   # reuse it with this tree's dvc.yaml and code
     python benchmarks/bench_dvc_noop.py --state /tmp/tiny --breakdown --libyaml-estimate
+    python benchmarks/bench_dvc_noop.py --state .              # this workspace, after its own `dvc repro`
 
 The state is what tests/pipeline/test_smoke_pipeline.py builds (the same tiny overrides, composed into
 params.yaml, `dvc repro`, committed to a fresh git repository). Each command runs ``--repeats`` times;
