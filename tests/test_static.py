@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-# the integration tier (tests/tiers.py)
-pytestmark = pytest.mark.integration
+# the integration tier (tests/tiers.py); an xdist group that starts early (tests/conftest.py): mypy without
+# its cache (a fresh clone) takes about half a minute
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("static")]
 ROOT = Path(__file__).resolve().parents[1]
 
 
