@@ -24,7 +24,16 @@ Tr_imu_to_velo: 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.086
 # (about as long as the build: on a fresh clone numba compiles every kernel in it and mypy has no cache) and
 # then the smoke run's second half, which needs the build; then the other module fixtures. Every other test
 # follows, in collection order.
-FIRST = ("smoke", "kill", "fanout", "detector_stages", "static", "smoke-overrides", "stereo_stages", "submission")
+FIRST = ("numba-synth", "numba-other", "smoke", "kill", "fanout", "detector_stages", "static", "smoke-overrides",
+         "stereo_stages", "submission")
+# Pure-function modules that compile numba kernels in process, into this checkout's cache (.cache/numba), first:
+# every test project copies that cache when it is made (tests/shared.py: seed_numba_cache), so on a fresh clone
+# the projects made after them load the kernels instead of each compiling them again (the renderer's alone ~11 s).
+NUMBA_FIRST = {
+    "numba-synth": ("tests/synth/test_synth_frame.py", "tests/synth/test_synth_raycast.py"),
+    "numba-other": ("tests/clouds/test_clouds_build.py", "tests/clouds/test_points_planes.py", "tests/eval_kitti/test_iou.py",
+                    "tests/eval_kitti/test_kitti_parity.py", "tests/detector/test_detector_ops.py"),
+}  # fmt: skip
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -37,7 +46,13 @@ def _group(item: pytest.Item) -> str | None:
     return str(mark.args[0]) if mark is not None and mark.args else None
 
 
+@pytest.hookimpl(tryfirst=True)  # before xdist names each item's group in its node id
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        path = item.nodeid.split("::")[0]
+        for group, modules in NUMBA_FIRST.items():
+            if path in modules and _group(item) is None:
+                item.add_marker(pytest.mark.xdist_group(group))
     items.sort(key=lambda item: FIRST.index(g) if (g := _group(item)) in FIRST else len(FIRST))
 
 
