@@ -13,7 +13,8 @@ Chunks hold one frame (maps) or a block of rows (ragged, per-frame records) and 
 shards of about ``shard_bytes`` uncompressed, so a store of thousands of frames is tens of files (DVC
 hashes every file). Chunk keys join their indices with ``.`` (``left/c.0.0.0.0``), so an array's shards
 lie in the array's own folder: DVC walks every folder of a dependency each time it asks for status,
-and ``/`` keys would add one folder per dimension. Writers stream frames in order and keep at most one shard per array in memory.
+and ``/`` keys would add one folder per dimension. Writers stream frames in order and keep at most one
+shard per array in memory.
 A writer builds the store at a hidden temporary path and renames it into place on success, so a killed
 stage never leaves a half store at the declared path.
 

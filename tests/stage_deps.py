@@ -10,8 +10,9 @@ After a change to what a stage imports, bring every stage's code deps in ``dvc.y
 
 It rewrites only the ``deps:`` entries inside ``pipeline/`` and ``stages/`` (the data deps, written by
 hand, stay first and as they are; a package folder whose every module the stage imports is written as
-the folder, which DVC records as one entry of ``dvc.lock``) and lays the list out one package per line. ``--check`` exits non-zero when ``dvc.yaml`` is not
-what ``--write`` would make of it (the test does the same).
+the folder, which DVC records as one entry of ``dvc.lock``) and lays the list out one package per line.
+``--check`` exits non-zero when ``dvc.yaml`` is not what ``--write`` would make of it (the test does the
+same).
 """
 
 from __future__ import annotations
@@ -117,8 +118,8 @@ def package_files(folder: str, root: Path = ROOT) -> list[str]:
 
 def code_entries(closure: set[str], root: Path = ROOT) -> list[str]:
     """The code deps of a stage whose modules are ``closure``: its files, except that a package folder
-    (``pipeline/<name>``) whose every module is in ``closure`` is one entry. Ordered by folder, then name."""
-    candidates = sorted({f.rsplit("/", 2)[0] + "/" + f.rsplit("/", 2)[1] for f in closure if f.count("/") >= 2})
+    (the folder of a module below ``pipeline/``) whose every module is in ``closure`` is one entry. Ordered by folder, then name."""
+    candidates = sorted({f.rpartition("/")[0] for f in closure if f.count("/") >= 2})
     folders = [d for d in candidates if set(package_files(d, root)) <= closure]
     files = [f for f in closure if not covered(f, folders)]
     return sorted(folders + files, key=lambda d: (d if d in folders else d.rpartition("/")[0], d))
