@@ -180,6 +180,9 @@ clouds:
   lidar_channel: one
   depth_noise: none
   depth_noise_px: 0.0
+  min_confidence: 0.0
+  instance_fit: none
+  instance_fit_min_pixels: 20
   min_disparity: 1.0
   max_depth: 80.0
   x_range:

@@ -5,6 +5,9 @@ source: stereo              # stereo (the network) | lidar (the scans: the upper
 lidar_channel: one          # source=lidar: 4th channel 1 (one) or the reflectance
 depth_noise: none           # source=depth, the depth-error budget: none | pixel (Gaussian per pixel) | object (one per instance)
 depth_noise_px: 0.0         # px; standard deviation of that noise in disparity
+min_confidence: 0.0         # disparity sources, an option (not the paper's): foreground pixels below it give no point
+instance_fit: none          # disparity sources, an option beyond the paper: none | plane (robust plane per instance)
+instance_fit_min_pixels: 20 # instances with fewer valid pixels keep their disparity
 min_disparity: 1.0          # px; smaller disparities give no point (no division by zero)
 max_depth: 80.0             # m; no points farther away (no points at infinity)
 x_range: [-40.0, 40.0]      # PointRCNN's area scope, rect frame, metres

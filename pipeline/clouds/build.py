@@ -25,6 +25,13 @@ Per frame:
    is tilted more than ``max_tilt_deg`` from the nominal one -- e.g. a frame with no valid disparity.
 5. Background points within ``ground_tau`` m of the plane are kept as ground; other background goes.
 
+Two options refine a disparity source's map before step 1, both off by default and never part of the
+method's rows (each measured as a row of its own): ``min_confidence`` drops the foreground pixels whose
+confidence is below it (no point), and ``instance_fit="plane"`` replaces the disparity of each foreground
+instance's valid pixels by a robust plane fit in disparity over the instance (:func:`fit_instance_planes`:
+a planar surface's disparity is linear in (u, v), so a fit removes the spread inside an object, not its
+offset along the ray).
+
 A frame can end with no points (no valid disparity, nothing in scope): it is written as an empty cloud
 and counted (``empty_frames`` in the measurements); the detector sees an empty scene, never a crash.
 """
@@ -68,6 +75,10 @@ SOURCES = ("stereo", "lidar", "depth", "sgbm")
 NOISE_MODELS = ("none", "pixel", "object")
 #: the sources whose points come from a disparity map (Eq. 1); ``lidar`` takes the scan
 DISPARITY_SOURCES = ("stereo", "depth", "sgbm")
+#: the per-object disparity fits of ``instance_fit``: none, or a robust plane d = a u + b v + c per instance
+INSTANCE_FITS = ("none", "plane")
+TUKEY_C = 4.685  # Tukey's biweight constant, in units of the residuals' robust scale
+MIN_SCALE_PX = 0.05  # px; the robust scale's floor (an exact plane has zero residuals)
 
 
 def source_schema(source: str) -> StoreSchema:
@@ -117,6 +128,9 @@ class CloudsConfig(CloudParams):
     lidar_channel: str  # source=lidar: 4th channel 1 (one) or the reflectance
     depth_noise: str  # source=depth: none | pixel (Gaussian per pixel) | object (one Gaussian offset per instance)
     depth_noise_px: float  # px; the noise's standard deviation in disparity
+    min_confidence: float  # disparity sources: foreground pixels of lower confidence give no point (0: all kept)
+    instance_fit: str  # disparity sources: none | plane (a robust plane in disparity per foreground instance)
+    instance_fit_min_pixels: int  # instances with fewer valid pixels keep their disparity
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -129,6 +143,25 @@ class CloudsConfig(CloudParams):
                              f"depth_noise_px > 0, got source={self.source!r}, depth_noise_px={self.depth_noise_px}")  # fmt: skip
         if self.lidar_channel not in LIDAR_CHANNELS:
             raise ValueError(f"clouds lidar_channel must be one of {LIDAR_CHANNELS}, got {self.lidar_channel!r}")
+        if self.instance_fit not in INSTANCE_FITS:
+            raise ValueError(f"clouds instance_fit must be one of {INSTANCE_FITS}, got {self.instance_fit!r}")
+        if not 0.0 <= self.min_confidence <= 1.0 or self.instance_fit_min_pixels < 3:
+            raise ValueError("clouds min_confidence must lie in [0, 1] and instance_fit_min_pixels be >= 3, got "
+                             f"{self.min_confidence}, {self.instance_fit_min_pixels}")  # fmt: skip
+        if self.refines() and self.source not in DISPARITY_SOURCES:
+            raise ValueError(f"clouds min_confidence and instance_fit refine a disparity map: source {self.source!r} "
+                             f"has none (one of {DISPARITY_SOURCES})")  # fmt: skip
+
+    def refines(self) -> bool:
+        """Whether a refinement option (``min_confidence`` > 0 or an ``instance_fit``) is on."""
+        return self.min_confidence > 0 or self.instance_fit != "none"
+
+    def refinement(self) -> dict[str, Any]:
+        """The refinement options as the clouds store's ``refinement`` attribute (empty when off)."""
+        if not self.refines():
+            return {}
+        return {"min_confidence": self.min_confidence, "instance_fit": self.instance_fit,
+                "instance_fit_min_pixels": self.instance_fit_min_pixels}  # fmt: skip
 
     def construction(self) -> dict[str, Any]:
         """The :class:`CloudParams` knobs as a JSON-compatible dict (the clouds store's ``params`` attribute)."""
@@ -281,13 +314,91 @@ def add_disparity_noise(disparity: np.ndarray, instance: np.ndarray, model: str,
     return np.where(valid, np.maximum(d + noise, 0.0), 0.0).astype(np.float32)
 
 
+def drop_unconfident(disparity: np.ndarray, confidence: np.ndarray, foreground: np.ndarray,
+                     min_confidence: float) -> np.ndarray:  # fmt: skip
+    """(H, W) float32 px: ``disparity`` with the ``foreground`` (H, W bool) pixels whose ``confidence``
+    (H, W, in [0, 1]) is below ``min_confidence`` set to 0 (invalid: no point); other pixels untouched."""
+    d = np.asarray(disparity, dtype=np.float32)
+    return np.where(foreground & (np.asarray(confidence) < min_confidence), np.float32(0.0), d).astype(np.float32)
+
+
+def robust_plane(u: np.ndarray, v: np.ndarray, d: np.ndarray, weight: np.ndarray, iterations: int = 5) -> np.ndarray:
+    """(3,) float64 (a, b, c) of the plane d = a u + b v + c through the (N,) pixel columns ``u``, rows
+    ``v`` and disparities ``d`` (px), by iteratively reweighted least squares: prior weights ``weight``
+    (N,) >= 0 times Tukey's biweight of the residuals (cut at ``TUKEY_C`` robust scales, the scale 1.4826
+    x their median absolute value, at least ``MIN_SCALE_PX``). Too few weighted pixels for a plane: the
+    weighted median as a constant (a = b = 0)."""
+    u0, v0 = float(u.mean()), float(v.mean())
+    su, sv = max(float(np.ptp(u)), 1.0), max(float(np.ptp(v)), 1.0)
+    A = np.stack([(u - u0) / su, (v - v0) / sv, np.ones_like(u, dtype=np.float64)], axis=1)
+    prior = np.asarray(weight, np.float64)
+    w = prior.copy()
+    coef = None
+    for _ in range(iterations + 1):
+        if int((w > 0).sum()) < 3:
+            break
+        sw = np.sqrt(w)
+        sol, *_ = np.linalg.lstsq(A * sw[:, None], d * sw, rcond=None)
+        coef = sol
+        r = d - A @ sol
+        scale = max(1.4826 * float(np.median(np.abs(r[w > 0]))), MIN_SCALE_PX)
+        t = r / (TUKEY_C * scale)
+        w = prior * np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
+    if coef is None:
+        order = np.argsort(d)
+        cum = np.cumsum(prior[order])
+        c = float(d[order][np.searchsorted(cum, 0.5 * cum[-1])]) if cum[-1] > 0 else float(np.median(d))
+        return np.array([0.0, 0.0, c])
+    a, b = coef[0] / su, coef[1] / sv
+    return np.array([a, b, coef[2] - a * u0 - b * v0])
+
+
+def fit_instance_planes(disparity: np.ndarray, confidence: np.ndarray, instance: np.ndarray, fg_lookup: np.ndarray,
+                        min_disparity: float, min_pixels: int) -> np.ndarray:  # fmt: skip
+    """(H, W) float32 px: ``disparity`` with each foreground instance's valid pixels (instance id k of the
+    (H, W) ``instance`` map with ``fg_lookup[k]``, disparity >= ``min_disparity``) replaced by the instance's
+    :func:`robust_plane` (prior weights: the (H, W) ``confidence``), clipped at 0. Instances with fewer than
+    ``min_pixels`` valid pixels, background and other classes' pixels keep their disparity."""
+    d = np.asarray(disparity, dtype=np.float32).copy()
+    conf = np.asarray(confidence, dtype=np.float64)
+    inst = np.asarray(instance)
+    valid = (d >= min_disparity) & np.asarray(fg_lookup, dtype=bool)[inst]
+    rows, cols = np.nonzero(valid)
+    ids = inst[rows, cols]
+    order = np.argsort(ids, kind="stable")
+    rows, cols, ids = rows[order], cols[order], ids[order]
+    bounds = np.r_[np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]]) if len(ids) else [], len(ids)].astype(np.int64)
+    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+        if hi - lo < min_pixels:
+            continue
+        r, c = rows[lo:hi], cols[lo:hi]
+        u, v = c.astype(np.float64), r.astype(np.float64)
+        a, b, k = robust_plane(u, v, d[r, c].astype(np.float64), np.clip(conf[r, c], 1e-3, None))
+        d[r, c] = np.maximum(a * u + b * v + k, 0.0).astype(np.float32)
+    return d
+
+
+def refine_disparity(disparity: np.ndarray, confidence: np.ndarray, instance: np.ndarray, fg_lookup: np.ndarray,
+                     params: CloudsConfig) -> np.ndarray:  # fmt: skip
+    """(H, W) float32 px: the refinement options of ``params`` applied in order -- :func:`drop_unconfident`
+    (``min_confidence`` > 0), then :func:`fit_instance_planes` (``instance_fit="plane"``) on what is left."""
+    d = np.asarray(disparity, dtype=np.float32)
+    if params.min_confidence > 0:
+        d = drop_unconfident(d, confidence, np.asarray(fg_lookup, dtype=bool)[instance], params.min_confidence)
+    if params.instance_fit == "plane":
+        d = fit_instance_planes(
+            d, confidence, instance, fg_lookup, params.min_disparity, params.instance_fit_min_pixels
+        )
+    return d
+
+
 @dataclass(frozen=True)
 class _Job:
     frames: str
     masks: str
     disparity: str | None
     classes: tuple[str, ...]
-    params: CloudParams
+    params: CloudsConfig
     source: str
     lidar_channel: str
     seed: int
@@ -330,6 +441,8 @@ def _frame(job: _Job, split: str, index: int) -> dict[str, Any]:
         if disparity.shape != instance.shape:
             raise StoreError(f"{job.disparity}: frame {frame_id} ({split}) disparity is {disparity.shape} but its "
                              f"masks in {job.masks} are {instance.shape}")  # fmt: skip
+        if job.params.refines():
+            disparity = refine_disparity(disparity, confidence, instance, lookup, job.params)
         no_disparity = not bool((disparity >= job.params.min_disparity).any())
         cloud = stereo_cloud(disparity, confidence, instance, lookup, road, calib.P2,
                              stereo_baseline(calib), job.params, seed)  # fmt: skip
@@ -391,7 +504,9 @@ def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, 
         raise ValueError(f"a cloud of source {source!r} needs its disparity store (source=depth: the depth_gt store)")
     fstore = StoreReader(frames, FRAMES)
     mstore = StoreReader(masks, MASKS)
-    dstore = StoreReader(disparity, source_schema(source)) if disparity is not None and source in DISPARITY_SOURCES else None
+    dstore = (
+        StoreReader(disparity, source_schema(source)) if disparity is not None and source in DISPARITY_SOURCES else None
+    )
     have = [s for s in fstore.splits if s in mstore.splits and (dstore is None or s in dstore.splits)]
     chosen = splits or have
     ids = {}
@@ -426,6 +541,7 @@ def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, 
                       "lidar_channel": lidar_channel if source == "lidar" else None,
                       **({"depth_noise": {"model": params.depth_noise, "sigma_px": params.depth_noise_px}}
                          if params.depth_noise != "none" else {}),
+                      **({"refinement": params.refinement()} if params.refines() else {}),
                       "params": params.construction(),
                       **(attrs or {})},
                progress=progress, on_result=on_result)  # fmt: skip
