@@ -141,15 +141,33 @@ def depth_noise(exp: Experiment) -> str:
     return str(exp.param("clouds.depth_noise") or "none")
 
 
+def refinement(exp: Experiment) -> str:
+    """The clouds' refinement options (``clouds.min_confidence`` > 0, ``clouds.instance_fit``) in words;
+    empty when off (or unset, as in runs older than the options)."""
+    parts = []
+    threshold = float(exp.param("clouds.min_confidence") or 0.0)
+    if threshold > 0:
+        parts.append(f"foreground points of confidence >= {threshold:g}")
+    fit = str(exp.param("clouds.instance_fit") or "none")
+    if fit != "none":
+        parts.append(f"a {fit} fit per object")
+    return ", ".join(parts)
+
+
 def source_label(exp: Experiment) -> str:
-    """The clouds' row name (:data:`SOURCE_ROWS`), with the noise a GT-depth run adds (``clouds.depth_noise``)."""
+    """The clouds' row name (:data:`SOURCE_ROWS`), with the noise a GT-depth run adds (``clouds.depth_noise``)
+    and the refinement options (:func:`refinement`)."""
     label = SOURCE_ROWS.get(source_of(exp), f"clouds {source_of(exp)}")
     noise = depth_noise(exp)
-    return label if noise == "none" else f"{label} + {noise} noise of {exp.param('clouds.depth_noise_px')} px"
+    label = label if noise == "none" else f"{label} + {noise} noise of {exp.param('clouds.depth_noise_px')} px"
+    extra = refinement(exp)
+    return f"{label} + {extra}" if extra else label
 
 
 def _stereo_clouds(exps: Sequence[Experiment]) -> list[Experiment]:
-    return [e for e in exps if source_of(e) == "stereo"]
+    """The runs on the network's own clouds: ``clouds.source`` stereo and no refinement option (an option's
+    row is the decomposition table's, never the method's)."""
+    return [e for e in exps if source_of(e) == "stereo" and not refinement(e)]
 
 
 ABLATION_ROWS = {(False, False, False): "HD3 baseline", (True, False, False): "+ split depth",
@@ -223,7 +241,7 @@ def pedcyc_experiments(exps: Sequence[Experiment]) -> tuple[list[Experiment], st
 def method_label(exp: Experiment) -> str:
     """Table II's row: the ablation row, and the masks where they are not the method's own (learned)."""
     name = exp.param("masks.name")
-    source = "" if source_of(exp) == "stereo" else f", clouds: {source_label(exp)}"
+    source = "" if source_of(exp) == "stereo" and not refinement(exp) else f", clouds: {source_label(exp)}"
     return ablation_label(exp) + ("" if name in (None, "learned") else f", {masks_label(exp)}") + source
 
 

@@ -142,10 +142,15 @@ def test_the_gap_table_has_a_row_per_cloud_source_and_the_ablation_tables_none()
         p = params("none", 0)
         p["clouds"] = {"source": source}
         exps.append(Experiment(f"{source}-s0", "r", p, {"m/detection.json": detection(base), "m/stereo.json": stereo(0.05)}))
+    refined = params("none", 0)  # a refinement option's run: a row of its own, never the method's
+    refined["clouds"] = {"source": "stereo", "min_confidence": 0.7, "instance_fit": "none"}
+    exps.append(Experiment("conf-s0", "r", refined, {"m/detection.json": detection(20.0), "m/stereo.json": stereo(0.05)}))
     gap = build_table(_table("table_gap"), exps)
     # the paper-style order (upper bounds first), the full method's rows only, one per source
     assert list(gap.frame.index) == ["LiDAR (upper bound)", "completed GT depth (a perfect stereo network)",
-                                     "our stereo network", "OpenCV SGBM (no training)"]  # fmt: skip
+                                     "our stereo network", "our stereo network + foreground points of confidence >= 0.7",
+                                     "OpenCV SGBM (no training)"]  # fmt: skip
+    assert gap.frame.loc["our stereo network + foreground points of confidence >= 0.7", "experiments"] == "conf-s0"
     assert gap.frame.loc["LiDAR (upper bound)", "AP3D@0.5 moderate R40"] == 80.0 + 20 + 1  # loose +20, R40 +1
     assert gap.frame.loc["completed GT depth (a perfect stereo network)", "APBEV@0.7 moderate R40"] == 70.0 + 5 + 1
     assert gap.frame.loc["our stereo network", "AP3D@0.7 moderate R40"] == pytest.approx(62.0)  # none-s0/s1: 61, 63
@@ -154,7 +159,7 @@ def test_the_gap_table_has_a_row_per_cloud_source_and_the_ablation_tables_none()
     for key in ("table_iv", "table_v"):  # the ablation tables compare stereo networks: other clouds stay out
         t = build_table(_table(key), exps)
         names = set(t.frame["experiments"].str.cat(sep=" ").split())
-        assert not names & {"lidar-s0", "depth-s0", "sgbm-s0"} and "none-s0" in names
+        assert not names & {"lidar-s0", "depth-s0", "sgbm-s0", "conf-s0"} and "none-s0" in names
     assert "clouds.source" in build_table(_table("table_iv"), exps).markdown
     ii = build_table(_table("table_ii"), exps).frame  # Table II names the clouds in the row
     assert "+ confidence (CG-Stereo), clouds: LiDAR (upper bound)" in ii.index
