@@ -101,6 +101,10 @@ def test_gap_table_states_the_share_of_the_upper_bound_and_the_missed_targets() 
     won = gap_table([row("our stereo network", 50.0, 30.0), row("OpenCV SGBM (no training)", 30.0, 25.0)], "x")
     assert "the network's clouds beat SGBM's on detection" in won
     assert gap_table([], "x") == "" and "x LiDAR" not in gap_table([row("our stereo network", 1.0, 1.0)], "x")
+    # a refinement option's row before the network's own: the targets and SGBM are read on the network's own
+    refined = gap_table([row("LiDAR (upper bound)", 80.0, 60.0), row("our stereo network + an option", 50.0, 30.0),
+                         row("our stereo network", 12.0, 2.0), row("OpenCV SGBM (no training)", 30.0, 25.0)], "x")  # fmt: skip
+    assert "**missed**: AP3D@0.5 12.0 < 0.6x LiDAR" in refined and "AP3D@0.5 12.0 < 30.0" in refined
 
 
 def test_committed_results_md_is_the_rendered_table() -> None:

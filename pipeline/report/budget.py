@@ -31,7 +31,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pipeline.report.experiments import Experiment, row_params  # noqa: E402
-from pipeline.report.tables import FULL_METHOD, ablation_label, ap, car_stereo, depth_noise, source_of  # noqa: E402
+from pipeline.report.tables import (  # noqa: E402
+    FULL_METHOD,
+    ablation_label,
+    ap,
+    car_stereo,
+    depth_noise,
+    refinement,
+    source_of,
+)
 
 #: E|N(0, 1)|: the mean absolute value of a standard Gaussian, sqrt(2 / pi)
 MEAN_ABS_GAUSSIAN = math.sqrt(2.0 / math.pi)
@@ -94,7 +102,7 @@ def _pooled(kind: str, sigma: float | None, epe: float | None, epe_all: float | 
 
 def budget_rows(exps: Sequence[Experiment]) -> list[BudgetRow]:
     """The curve's points (noise-free first, then each model by sigma) and the references (the network's
-    full-method runs with learned masks, SGBM's), from ``exps``: those with Car detection metrics and the
+    full-method runs with learned masks, SGBM's; never a run with a refinement option), from ``exps``: those with Car detection metrics and the
     recipe of the noise-free depth run (:func:`same_recipe`), seeds of one setting pooled. [] when there is no ``clouds.source=depth`` experiment."""
     scored = [e for e in exps if _car_ap(e, "loose", "3d") is not None]
     depth = [e for e in scored if source_of(e) == "depth"]
@@ -110,7 +118,7 @@ def budget_rows(exps: Sequence[Experiment]) -> list[BudgetRow]:
     rows = [_pooled(model, sigma, sigma * MEAN_ABS_GAUSSIAN, None, members)
             for (model, sigma), members in sorted(points.items(), key=lambda kv: (order.get(kv[0][0], 9), kv[0][1]))]
     for source in REFERENCES:
-        members = [e for e in scored if source_of(e) == source
+        members = [e for e in scored if source_of(e) == source and not refinement(e)
                    and (source != "stereo" or (ablation_label(e) == FULL_METHOD
                                                and e.param("masks.name") in (None, "learned")))]  # fmt: skip
         if not members:

@@ -208,7 +208,9 @@ def gap_table(rows: list[Mapping[str, Any]], where: str) -> str:
         lines.append("| " + " | ".join([str(r["row"]), *(cell(r, c) for c, _ in GAP_COLUMNS), str(r.get("experiments") or "")]) + " |")
     notes = [f"detection beside its bounds: one detector recipe, the same val frames and masks ({where}); "
              "(0.14x) after an AP3D = its share of the LiDAR row; one seed per row"]
-    net = next((r for r in rows if str(r["row"]).startswith(NETWORK_ROW)), None)
+    net = next((r for r in rows if r["row"] == NETWORK_ROW), None) or next(
+        (r for r in rows if str(r["row"]).startswith(NETWORK_ROW)), None
+    )
     sgbm = next((r for r in rows if r["row"] == SGBM_ROW), None)
     if net is not None and sgbm is not None:
         lost = [f"{c.split(' ')[0]} {_fmt(_as_float(net.get(c)), 1)} < {_fmt(_as_float(sgbm.get(c)), 1)}"

@@ -42,7 +42,14 @@ def experiments() -> list[Experiment]:
         _exp("sgbm-s0", 18.0, "sgbm"),
         _exp("lidar-s0", 80.0, "lidar"),
         _exp("halffar-s0", 7.0, sampling="half_far"),  # another detector recipe: not a reference
+        _refined(_exp("conf070", 12.0)),  # a refinement option's run: not a reference either
+        _refined(_exp("sgbmconf", 20.0, "sgbm")),
     ]
+
+
+def _refined(exp: Experiment) -> Experiment:
+    exp.params["clouds"]["min_confidence"] = 0.7
+    return exp
 
 
 def test_points_sit_at_the_noises_expected_epe_and_the_references_at_their_far_car_epe() -> None:
@@ -59,6 +66,7 @@ def test_points_sit_at_the_noises_expected_epe_and_the_references_at_their_far_c
     assert (by[("stereo", None)].epe_px, by[("stereo", None)].epe_all_px) == (4.0, 3.0)
     assert (by[("sgbm", None)].epe_px, by[("sgbm", None)].epe_all_px) == (2.0, 3.1)
     assert by[("stereo", None)].experiments == ["main"]  # halffar-s0 is another recipe, LiDAR no reference
+    assert by[("sgbm", None)].experiments == ["sgbm-s0"]  # conf070 and sgbmconf hold a refinement option
     assert budget_rows([e for e in experiments() if e.param("clouds.source") != "depth"]) == []
 
 
