@@ -35,7 +35,7 @@ def test_robust_plane_recovers_a_plane_through_outliers() -> None:
     assert abs(ls[2] - 12.0) > 0.3  # the outliers pull an unweighted fit
     # a zero prior weight on the outliers alone suffices too; no weight at all gives the median constant
     assert robust_plane(u, v, noisy, (~bad).astype(float), iterations=0) == pytest.approx([0.02, -0.01, 12.0], abs=1e-9)
-    assert robust_plane(u[:2], v[:2], np.array([3.0, 5.0]), np.ones(2))[:2] == pytest.approx([0.0, 0.0])
+    assert robust_plane(u[:2], v[:2], np.array([3.0, 5.0]), np.ones(2)) == pytest.approx([0.0, 0.0, 3.0])
 
 
 def test_fit_instance_planes_touches_only_foreground_instances_with_enough_pixels() -> None:
@@ -70,12 +70,21 @@ def test_drop_unconfident_and_the_order_of_the_options() -> None:
     fg[:2] = True
     out = drop_unconfident(d, conf, fg, 0.5)
     assert (out[:2, [0, 3]] == 0).all() and (out[:2, [1, 2]] == 10).all() and (out[2:] == 10).all()
-    instance = np.where(fg, 1, 0).astype(np.uint16)
+    np.testing.assert_array_equal(refine_disparity(d, conf, np.where(fg, 1, 0).astype(np.uint16),
+                                                   np.array([False, True]), PARAMS), d)  # fmt: skip
+    # the drop comes first, so the fit sees only the confident pixels: three of four foreground columns hold
+    # 20 px at confidence 0.8, the fourth 10 px at 0.95; a fit over all of them pulls the fourth off 10
+    d = np.tile(np.array([20.0, 20.0, 20.0, 10.0], np.float32), (8, 1))
+    conf = np.tile(np.array([0.8, 0.8, 0.8, 0.95], np.float32), (8, 1))
+    instance = np.zeros((8, 4), np.uint16)
+    instance[:6] = 1
     lookup = np.array([False, True])
-    both = refine_disparity(d, conf, instance, lookup, replace(PARAMS, min_confidence=0.5, instance_fit="plane",
+    both = refine_disparity(d, conf, instance, lookup, replace(PARAMS, min_confidence=0.9, instance_fit="plane",
                                                                  instance_fit_min_pixels=3))  # fmt: skip
-    np.testing.assert_array_equal(both, out)  # a constant plane on the kept pixels; dropped ones stay dropped
-    np.testing.assert_array_equal(refine_disparity(d, conf, instance, lookup, PARAMS), d)
+    assert (both[:6, :3] == 0).all() and both[:6, 3] == pytest.approx(10.0) and (both[6:] == d[6:]).all()
+    fit_all = refine_disparity(d, conf, instance, lookup, replace(PARAMS, instance_fit="plane",
+                                                                    instance_fit_min_pixels=3))  # fmt: skip
+    assert (np.abs(fit_all[:6, 3] - 10.0) > 1.0).all()  # fitting before the drop would move the kept column
 
 
 def test_refinement_params_are_checked() -> None:
