@@ -398,14 +398,10 @@ class _Job:
     masks: str
     disparity: str | None
     classes: tuple[str, ...]
-    params: CloudsConfig
-    source: str
-    lidar_channel: str
+    params: CloudsConfig  # its source, lidar channel and disparity noise too
     seed: int
     measure_splits: tuple[str, ...]
     height_scale: float
-    noise: str
-    noise_px: float
 
 
 def _check_ids(reader: SplitReader, expected: list[str], what: str) -> None:
@@ -427,13 +423,13 @@ def _frame(job: _Job, split: str, index: int) -> dict[str, Any]:
     road = ms.map("road", index) if ms.has("road") else None
     seed = job.seed * 1_000_003 + index
     no_disparity = False
-    if job.source in DISPARITY_SOURCES:
+    if job.params.source in DISPARITY_SOURCES:
         assert job.disparity is not None
-        if job.source == "depth":  # the completed GT depth as disparity (noise of a known size), confidence 1
+        if job.params.source == "depth":  # the completed GT depth as disparity (noise of a known size), confidence 1
             disparity = StoreReader(job.disparity, DEPTH_GT).split(split).map("disparity", index)
-            if job.noise != "none":
+            if job.params.depth_noise != "none":
                 rng = np.random.default_rng([job.seed, NOISE_STREAM, index])
-                disparity = add_disparity_noise(disparity, instance, job.noise, job.noise_px, rng)
+                disparity = add_disparity_noise(disparity, instance, job.params.depth_noise, job.params.depth_noise_px, rng)
             confidence = np.ones_like(disparity)
         else:
             ds = StoreReader(job.disparity, DISPARITY).split(split)
@@ -448,7 +444,7 @@ def _frame(job: _Job, split: str, index: int) -> dict[str, Any]:
                              stereo_baseline(calib), job.params, seed)  # fmt: skip
     else:
         cloud = lidar_cloud(fr.ragged("lidar", index), lookup[instance], region_mask(instance, road, calib.P2, job.params),
-                            calib.P2, job.params, job.lidar_channel, seed)  # fmt: skip
+                            calib.P2, job.params, job.params.lidar_channel, seed)  # fmt: skip
     result: dict[str, Any] = {
         "points": {"values": cloud.values, "kind": cloud.kind}, "plane": cloud.plane,
         "plane_fallback": np.bool_(cloud.fallback), "counts": cloud.counts(),
@@ -521,8 +517,7 @@ def build_cloud_records(frames: str | Path, masks: str | Path, out: str | Path, 
         ids[s] = fstore.split_ids[s][r.start : r.stop]
         offsets[s] = r.start
     job = _Job(str(frames), str(masks), str(disparity) if dstore is not None else None, tuple(classes), params,
-               source, lidar_channel, seed, tuple(measure_splits), height_scale, params.depth_noise,
-               params.depth_noise_px)  # fmt: skip
+               seed, tuple(measure_splits), height_scale)  # fmt: skip
     stats: dict[str, dict[str, Any]] = {s: {"frames": len(v), "points": [], "fallback": 0, "empty_frames": 0,
                                             "no_disparity_frames": 0, "measure": []} for s, v in ids.items()}  # fmt: skip
 
