@@ -393,6 +393,7 @@ stages:
       - fanout
       - detector.sampling
       - detector.far_depth
+      - detector.foreground_share
       - detector.test_proposals
       - detector.score_threshold
       - detector.final_nms

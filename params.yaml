@@ -210,6 +210,7 @@ detector:
   use_confidence: true
   sampling: pointrcnn
   far_depth: 40.0
+  foreground_share: 0.0
   sa_radii:
   - - 0.1
     - 0.5

@@ -6,6 +6,8 @@ use_confidence: true        # the cloud's 4th channel (stereo confidence) as a p
 sampling: pointrcnn         # input sampling to num_points: pointrcnn (every point at least far_depth deep, filled with
                             # nearer ones) | half_far (half the points from at least far_depth deep: the paper's, 20 m)
 far_depth: 40.0             # m; the near/far split of the sampling rule
+foreground_share: 0.0       # beyond the paper: up to this share of the sampled points from the foreground (the rule
+                            # among them), the rest from the ground plane; 0: every point alike (the rule alone)
 sa_radii: [[0.1, 0.5], [0.5, 1.0], [1.0, 2.0], [2.0, 4.0]]   # m, the 4 MSG set-abstraction levels
 loc_scope: 3.0              # m; RPN bin-based x/z localisation
 loc_bin_size: 0.5           # m

@@ -166,16 +166,24 @@ class PointSampling:
     rest filled with nearer ones (PointRCNN's rule for LiDAR, at 40 m). ``half_far``: half of the points
     from at least ``far_depth`` m deep and half from nearer, the side with too few points filled from the
     other (the paper's rule for stereo clouds, Sec. IV: "half of the points that have depth larger than
-    20 m")."""
+    20 m").
+
+    ``foreground_share`` (``detector.foreground_share``, beyond the paper; 0: off): the share of the
+    points taken from the cloud's foreground (its points of kind 0, inside the test-time masks; the rest
+    are ground-plane points), the rule applied among them and the ground drawn at random; the side with
+    too few points filled from the other. Off, every point is drawn alike, as the rule says."""
 
     rule: str
     far_depth: float  # m, rect-frame depth z
+    foreground_share: float = 0.0  # of the sampled points, at most; 0: the kinds are not looked at
 
     def __post_init__(self) -> None:
         if self.rule not in SAMPLING_RULES:
             raise ValueError(f"detector sampling must be one of {SAMPLING_RULES}, got {self.rule!r}")
         if not self.far_depth > 0:
             raise ValueError(f"detector far_depth must be > 0 m, got {self.far_depth}")
+        if not 0.0 <= self.foreground_share <= 1.0:
+            raise ValueError(f"detector foreground_share must be in [0, 1], got {self.foreground_share}")
 
 
 @dataclass(frozen=True)
@@ -185,6 +193,7 @@ class DetectorConfig(NetStructure):
     name: str
     sampling: str  # input sampling rule: pointrcnn (keep every point beyond far_depth) | half_far (the paper's)
     far_depth: float  # m; the depth that splits near from far points for the sampling rule
+    foreground_share: float  # of the sampled points from the foreground (kind 0); 0: every point alike
     focal_alpha: float
     focal_gamma: float
     targets: TargetParams
@@ -197,7 +206,7 @@ class DetectorConfig(NetStructure):
 
     def point_sampling(self) -> PointSampling:
         """How a cloud is sampled to ``num_points`` (training and detection alike)."""
-        return PointSampling(self.sampling, self.far_depth)
+        return PointSampling(self.sampling, self.far_depth, self.foreground_share)
 
     def detect_config(self) -> DetectConfig:
         """The test-time settings."""

@@ -36,35 +36,56 @@ class EmptyScopeError(DetectorInputError):
     counts it) and is left out of training. Pickles, so it crosses a process pool unchanged."""
 
 
-def crop_to_scope(points: np.ndarray) -> np.ndarray:
-    """(N, C) rect-frame points -> those inside :data:`AREA_SCOPE`."""
+def in_scope(points: np.ndarray) -> np.ndarray:
+    """(N, C) rect-frame points -> (N,) bool: inside :data:`AREA_SCOPE`."""
     ok = np.ones(len(points), bool)
     for k, (lo, hi) in enumerate(AREA_SCOPE):
         ok &= (points[:, k] >= lo) & (points[:, k] <= hi)
-    return points[ok]
+    return ok
 
 
-def sample_points(points: np.ndarray, num: int, rng: np.random.Generator, sampling: PointSampling) -> np.ndarray:
+def crop_to_scope(points: np.ndarray) -> np.ndarray:
+    """(N, C) rect-frame points -> those inside :data:`AREA_SCOPE`."""
+    return points[in_scope(points)]
+
+
+def _by_rule(points: np.ndarray, num: int, rng: np.random.Generator, sampling: PointSampling) -> np.ndarray:
+    """``num`` <= len(points) distinct indices into ``points`` by ``sampling.rule`` (not shuffled)."""
+    far = np.flatnonzero(points[:, 2] >= sampling.far_depth)
+    near = np.flatnonzero(points[:, 2] < sampling.far_depth)
+    if sampling.rule == "half_far":
+        n_near = min(len(near), num - min(len(far), num // 2))
+        return np.concatenate([rng.choice(far, num - n_near, replace=False), rng.choice(near, n_near, replace=False)])
+    if len(far) > num:
+        return rng.choice(len(points), num, replace=False)
+    return np.concatenate([far, rng.choice(near, num - len(far), replace=False)])
+
+
+def sample_points(points: np.ndarray, num: int, rng: np.random.Generator, sampling: PointSampling,
+                  kind: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """The input sampling to exactly ``num`` points (indices into ``points``, (M, >=3), rect frame, m).
 
     More points: by ``sampling.rule`` (:class:`PointSampling`), each side drawn without replacement;
     under ``pointrcnn``, when the far points alone exceed ``num`` (dense pseudo-LiDAR), a plain random
-    choice without replacement (OpenPCDet's fallback). Fewer: all points plus extra duplicates drawn from
-    the index list. The result is shuffled. An empty cloud is an error for the caller.
+    choice without replacement (OpenPCDet's fallback). With ``sampling.foreground_share`` > 0, ``kind``
+    ((M,), 0 = foreground, 1 = ground, the clouds store's) splits the points first: up to that share of
+    ``num`` from the foreground by the rule, the rest from the ground at random, the side with too few
+    filled from the other. Fewer: all points plus extra duplicates drawn from the index list. The result
+    is shuffled. An empty cloud is an error for the caller.
     """
     n = len(points)
     if n == 0:
         raise ValueError("cannot sample points from an empty cloud")
-    if n >= num:
-        far = np.flatnonzero(points[:, 2] >= sampling.far_depth)
-        near = np.flatnonzero(points[:, 2] < sampling.far_depth)
-        if sampling.rule == "half_far":
-            n_near = min(len(near), num - min(len(far), num // 2))
-            choice = np.concatenate([rng.choice(far, num - n_near, replace=False), rng.choice(near, n_near, replace=False)])
-        elif len(far) > num:
-            choice = rng.choice(n, num, replace=False)
-        else:
-            choice = np.concatenate([far, rng.choice(near, num - len(far), replace=False)])
+    if n >= num and sampling.foreground_share > 0:
+        if kind is None or len(kind) != n:
+            raise ValueError(f"detector foreground_share needs each point's kind: got {None if kind is None else len(kind)} "
+                             f"kinds for {n} points")  # fmt: skip
+        fg, ground = np.flatnonzero(kind == 0), np.flatnonzero(kind != 0)
+        n_ground = min(len(ground), num - min(len(fg), round(sampling.foreground_share * num)))
+        choice = np.concatenate([fg[_by_rule(points[fg], num - n_ground, rng, sampling)],
+                                 rng.choice(ground, n_ground, replace=False)])  # fmt: skip
+    elif n >= num:
+        choice = _by_rule(points, num, rng, sampling)
     else:
         extra = rng.choice(n, num - n, replace=num - n > n)
         choice = np.concatenate([np.arange(n), extra])
@@ -114,9 +135,10 @@ class CloudSet:
                 f"frame {self.frame_ids[i]} of {self.clouds_path} ({self.split}): points must be (M, 4) "
                 f"x, y, z, confidence; got {pts.shape}"
             )
+        kind = np.asarray(self._clouds.ragged("points", i, "kind"), np.uint8)
         boxes, cls = labels_to_targets(self.labels(i), self.classes, self.train)
-        return {"points": pts, "boxes": boxes, "box_class": cls, "plane": np.asarray(self._clouds.frame("plane", i)),
-                "index": i}  # fmt: skip
+        return {"points": pts, "kind": kind, "boxes": boxes, "box_class": cls,
+                "plane": np.asarray(self._clouds.frame("plane", i)), "index": i}  # fmt: skip
 
 
 def check_confidence(points: np.ndarray, frame: str, source: str) -> None:
@@ -177,6 +199,7 @@ def gt_sample(sample: dict[str, Any], db: GTDatabase, cfg: AugmentConfig, rng: n
     hard = np.flatnonzero(np.array([len(p) <= cfg.hard_max_points for p in db.points]))
     easy = np.flatnonzero(np.array([len(p) > cfg.hard_max_points for p in db.points]))
     boxes, cls, pts = list(sample["boxes"]), list(sample["box_class"]), sample["points"]
+    kind = sample.get("kind")
     added: list[np.ndarray] = []
     for _ in range(cfg.gt_sample_tries):
         if len(added) >= n_extra:
@@ -202,7 +225,9 @@ def gt_sample(sample: dict[str, Any], db: GTDatabase, cfg: AugmentConfig, rng: n
         obj[:, 1] -= move
         tall = box.copy()
         tall[0] += 2.0
-        pts = pts[~points_in_boxes(pts[:, :3], tall[None])[:, 0]]
+        keep = ~points_in_boxes(pts[:, :3], tall[None])[:, 0]
+        pts = pts[keep]
+        kind = None if kind is None else kind[keep]
         added.append(obj)
         boxes.append(box)
         cls.append(int(db.box_class[d]))
@@ -210,6 +235,8 @@ def gt_sample(sample: dict[str, Any], db: GTDatabase, cfg: AugmentConfig, rng: n
         return sample
     out = dict(sample)
     out["points"] = np.concatenate([pts, *added]).astype(np.float32)
+    if kind is not None:  # a pasted object's points are foreground
+        out["kind"] = np.concatenate([kind, np.zeros(sum(len(a) for a in added), np.uint8)])
     out["boxes"] = np.array(boxes, np.float64).reshape(-1, 7)
     out["box_class"] = np.array(cls, np.int64)
     return out
@@ -242,18 +269,21 @@ def global_augment(sample: dict[str, Any], cfg: AugmentConfig, rng: np.random.Ge
 
 
 def prepare_input(points: np.ndarray, num_points: int, use_confidence: bool, rng: np.random.Generator,
-                  sampling: PointSampling) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """Crop to the area scope and sample ``num_points`` (:func:`sample_points`).
+                  sampling: PointSampling, kind: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Crop to the area scope and sample ``num_points`` (:func:`sample_points`; ``kind`` (M,) the points'
+    foreground / ground kinds, needed by ``sampling.foreground_share``).
 
     Returns the sampled points (num_points, 4) float32 and the network input (num_points, 3 [+ 1])
     float32: xyz, and with ``use_confidence`` the 4th channel shifted by -0.5 (as PointRCNN feeds its
     intensity channel). No point inside the scope is an :class:`EmptyScopeError` for the caller to count
     (detection) or name the frame.
     """
-    p = crop_to_scope(points)
+    ok = in_scope(points)
+    p = points[ok]
     if len(p) == 0:
         raise EmptyScopeError("no point inside the detector's area scope")
-    raw = np.ascontiguousarray(p[sample_points(p, num_points, rng, sampling)], np.float32)
+    k = None if kind is None else np.asarray(kind)[ok]
+    raw = np.ascontiguousarray(p[sample_points(p, num_points, rng, sampling, k)], np.float32)
     if use_confidence:
         return raw, np.column_stack([raw[:, :3], raw[:, 3] - 0.5]).astype(np.float32)
     return raw, np.ascontiguousarray(raw[:, :3], np.float32)
@@ -290,5 +320,6 @@ class TrainingAugment:
         if self.db is not None and self.aug.gt_sampling:
             s = gt_sample(s, self.db, self.aug, rng)
         s = global_augment(s, self.aug, rng)
-        raw, inp = prepare_input(s["points"], self.net.num_points, self.net.use_confidence, rng, self.sampling)
+        raw, inp = prepare_input(s["points"], self.net.num_points, self.net.use_confidence, rng, self.sampling,
+                                 s.get("kind"))  # fmt: skip
         return {"input": inp, "raw": raw, "boxes": s["boxes"], "box_class": s["box_class"]}

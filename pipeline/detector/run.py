@@ -58,13 +58,13 @@ def _no_detections() -> dict[str, np.ndarray]:
 
 
 def detect_points(model: PointRCNN, points: np.ndarray, cfg: DetectConfig, sampling: PointSampling,
-                  rng: np.random.Generator) -> dict[str, np.ndarray] | None:  # fmt: skip
-    """One frame's detections from its (M, 4) cloud (rect frame, metres, 4th channel): ``boxes`` (K, 7),
-    ``score`` (K,), ``cls`` (K,) class index, ``proposals`` (P, 7) the RPN's boxes; None when the cloud
-    has no point in the area scope."""
+                  rng: np.random.Generator, kind: np.ndarray | None = None) -> dict[str, np.ndarray] | None:  # fmt: skip
+    """One frame's detections from its (M, 4) cloud (rect frame, metres, 4th channel; ``kind`` (M,) its
+    points' foreground / ground kinds): ``boxes`` (K, 7), ``score`` (K,), ``cls`` (K,) class index,
+    ``proposals`` (P, 7) the RPN's boxes; None when the cloud has no point in the area scope."""
     net = model.cfg
     try:
-        raw, inp = prepare_input(points, net.num_points, net.use_confidence, rng, sampling)
+        raw, inp = prepare_input(points, net.num_points, net.use_confidence, rng, sampling, kind)
     except EmptyScopeError:
         return None
     return detect_batch(model.rpn, model.rcnn, torch.from_numpy(inp[None]), torch.from_numpy(raw[None]), cfg,
@@ -101,7 +101,7 @@ def detect_store(model: PointRCNN, clouds: str | Path, frames: str | Path, out_d
                 if use_confidence:
                     check_confidence(sample["points"], fid, str(clouds))
                 rng = np.random.default_rng(derive_seed(seed, STREAM_DETECT, i))
-                found = detect_points(model, sample["points"], cfg, det.point_sampling(), rng)
+                found = detect_points(model, sample["points"], cfg, det.point_sampling(), rng, sample["kind"])
                 if found is None:
                     empty += 1
                 r = _no_detections() if found is None else found

@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from pipeline.detector.coder import BinLayout, decode, encode, one_hot_vector
-from pipeline.detector.config import PointSampling
-from pipeline.detector.data import global_augment, sample_points
+from pipeline.detector.config import AugmentConfig, PointSampling
+from pipeline.detector.data import GTDatabase, global_augment, gt_sample, sample_points
 from pipeline.detector.losses import bin_regression_loss, sigmoid_focal_loss
 from pipeline.detector.proposals import nms_aligned, nms_aligned_reference, nms_rotated
 from pipeline.detector.roi import from_canonical_boxes, roi_pool, to_canonical_boxes, to_canonical_points
@@ -158,6 +158,46 @@ def test_sample_points_keeps_far_points() -> None:
     assert len(set(sample_points(far, 30, rng, POINTRCNN).tolist())) == 30  # fallback: plain random choice
     a = sample_points(pts, 30, np.random.default_rng(5), POINTRCNN)
     assert np.array_equal(a, sample_points(pts, 30, np.random.default_rng(5), POINTRCNN))  # seeded: deterministic
+
+
+def test_foreground_share_takes_that_share_from_the_foreground_and_the_rule_among_it() -> None:
+    """Of 40 points from 20 foreground (5 of them at 50 m) and 80 ground ones, share 0.75 asks 30 of the
+    foreground: it has 20, so all 20 and 20 ground points; share 0.25: 10 foreground points, the 5 far ones
+    among them (PointRCNN's rule inside the foreground), and 30 ground points; share 0 ignores the kinds."""
+    z = np.r_[np.full(5, 50.0), np.full(15, 10.0), np.full(80, 10.0)]
+    pts = np.column_stack([np.zeros(100), np.zeros(100), z])
+    kind = np.r_[np.zeros(20), np.ones(80)].astype(np.uint8)
+    most = sample_points(pts, 40, np.random.default_rng(0), PointSampling("pointrcnn", 40.0, 0.75), kind)
+    assert len(set(most.tolist())) == 40 and set(range(20)) <= set(most.tolist())
+    quarter = sample_points(pts, 40, np.random.default_rng(0), PointSampling("pointrcnn", 40.0, 0.25), kind)
+    assert len(set(quarter.tolist())) == 40 and (quarter < 20).sum() == 10 and set(range(5)) <= set(quarter.tolist())
+    # too few ground points: the foreground fills the rest
+    few_ground = np.r_[np.zeros(95), np.ones(5)].astype(np.uint8)
+    idx = sample_points(pts, 40, np.random.default_rng(0), PointSampling("pointrcnn", 40.0, 0.25), few_ground)
+    assert set(range(95, 100)) <= set(idx.tolist()) and len(set(idx.tolist())) == 40
+    # off: the same draw as without kinds
+    off = sample_points(pts, 40, np.random.default_rng(3), POINTRCNN, kind)
+    assert np.array_equal(off, sample_points(pts, 40, np.random.default_rng(3), POINTRCNN))
+    with pytest.raises(ValueError, match="kind"):
+        sample_points(pts, 40, np.random.default_rng(0), PointSampling("pointrcnn", 40.0, 0.5))
+    with pytest.raises(ValueError, match="foreground_share"):
+        PointSampling("pointrcnn", 40.0, 1.5)
+
+
+def test_gt_sampling_keeps_each_point_s_kind_and_pastes_foreground() -> None:
+    """The frame's points inside a pasted box go with their kinds; the pasted object's points are kind 0."""
+    rng = np.random.default_rng(0)
+    ground = np.column_stack([rng.uniform(-10, 10, 200), np.full(200, 1.65), rng.uniform(5, 40, 200), np.ones(200)])
+    sample = {"points": ground.astype(np.float32), "kind": np.ones(200, np.uint8), "boxes": np.zeros((0, 7)),
+              "box_class": np.zeros(0, np.int64), "plane": np.array([0.0, -1.0, 0.0, 1.65])}  # fmt: skip
+    obj = np.column_stack([rng.uniform(-0.3, 0.3, 30), rng.uniform(0.2, 1.5, 30), 20 + rng.uniform(-0.3, 0.3, 30),
+                           np.ones(30)]).astype(np.float32)  # fmt: skip
+    db = GTDatabase(np.array([[1.7, 0.6, 0.8, 0.0, 1.65, 20.0, 0.0]]), np.zeros(1, np.int64), [obj])
+    aug = AugmentConfig(rotation=0.0, scale=(1.0, 1.0), flip=False, gt_sampling=True, gt_sample_min_points=5,
+                        gt_sample_tries=10, hard_fraction=0.5, hard_max_points=100, gt_sample_range=(1, 2))  # fmt: skip
+    out = gt_sample(sample, db, aug, rng)
+    assert len(out["kind"]) == len(out["points"]) and (out["kind"] == 0).sum() == 30
+    assert np.array_equal(out["points"][out["kind"] == 0], obj)
 
 
 def test_half_far_sampling_takes_half_of_the_points_beyond_the_split() -> None:
