@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.stats import spearmanr
 
 from pipeline.eval.depth import D1_ABS_PX, D1_REL, FAR_DEPTH, DepthMetricAccumulator
 from pipeline.geometry.frames import depth_to_disparity, disparity_to_depth
@@ -42,10 +41,27 @@ def _bins(conf: np.ndarray, err: np.ndarray, bin_width: float) -> list[dict[str,
     return rows
 
 
-def _spearman(conf: np.ndarray, err: np.ndarray) -> float:
-    if len(conf) < 3 or np.all(conf == conf[0]) or np.all(err == err[0]):
+def average_ranks(x: np.ndarray) -> np.ndarray:
+    """(N,) values -> (N,) float64 ranks 1..N, tied values sharing their mean rank (``scipy.stats.rankdata``'s
+    ``average``)."""
+    x = np.asarray(x).ravel()
+    order = np.argsort(x, kind="mergesort")
+    first = np.r_[True, x[order][1:] != x[order][:-1]]  # the first of each run of equal sorted values
+    starts = np.flatnonzero(first)
+    ends = np.r_[starts[1:], len(x)]
+    ranks = np.empty(len(x))
+    ranks[order] = ((starts + ends + 1) / 2.0)[np.cumsum(first) - 1]
+    return ranks
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation of two (N,) arrays: Pearson's of their average ranks (as
+    ``scipy.stats.spearmanr``); NaN for fewer than 3 values, a constant array or a non-finite value."""
+    a, b = np.asarray(a, np.float64).ravel(), np.asarray(b, np.float64).ravel()
+    if len(a) < 3 or not (np.isfinite(a).all() and np.isfinite(b).all()) or np.all(a == a[0]) or np.all(b == b[0]):
         return float("nan")
-    return float(spearmanr(conf, err).statistic)
+    return float(np.corrcoef(average_ranks(a), average_ranks(b))[0, 1])
+
 
 
 def monotone_bins(rows: list[dict[str, float]], min_fraction: float = MIN_BIN_FRACTION) -> dict[str, Any]:
@@ -63,7 +79,7 @@ def confidence_summary(conf: np.ndarray, err: np.ndarray, bin_width: float) -> d
     """Spearman, pixel count, fraction of pixels above 0.5 confidence, the monotonicity check of
     :func:`monotone_bins` and the per-bin medians, for 1-D confidences and absolute errors (px)."""
     rows = _bins(conf, err, bin_width)
-    return {"spearman": _spearman(conf, err), "pixels": int(len(conf)),
+    return {"spearman": spearman(conf, err), "pixels": int(len(conf)),
             "fraction_above_half": float(np.mean(conf > 0.5)) if len(conf) else float("nan"),
             "median_error_falls": monotone_bins(rows),
             "error_median_per_bin": [r["error_median"] for r in rows if r["pixels"]],
@@ -122,7 +138,7 @@ class StereoEvaluator:
         """Spearman's rank correlation between confidence and disparity error (negative: confidence
         falls as the error grows, the paper's finding); NaN with fewer than 3 pixels."""
         conf, err, _ = self._pooled()
-        return _spearman(conf, err)
+        return spearman(conf, err)
 
     def confidence_by_band(self) -> dict[str, dict[str, Any]]:
         """:func:`confidence_summary` of the foreground pixels whose GT depth lies in each band."""

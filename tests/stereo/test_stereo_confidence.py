@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.eval.stereo import StereoEvaluator, band_names, monotone_bins
+from pipeline.eval.stereo import StereoEvaluator, average_ranks, band_names, monotone_bins, spearman
 from pipeline.stereo.density import density_confidence
 
 
@@ -70,3 +70,18 @@ def test_timing_synchronises_cuda_for_a_device_string(monkeypatch: pytest.Monkey
     inference.synchronize(torch.device("cuda"))
     inference.synchronize("cpu")
     assert calls == [torch.device("cuda:0"), torch.device("cuda")]
+
+
+def test_spearman_by_hand_and_with_scipy_on_ties() -> None:
+    """Average ranks by hand: (10, 20, 20, 30) -> (1, 2.5, 2.5, 4); rho of a reversed order is -1; on
+    random values with many ties bit for bit ``scipy.stats.spearmanr``; degenerate inputs are NaN."""
+    from scipy.stats import spearmanr
+
+    assert average_ranks(np.array([20.0, 10.0, 30.0, 20.0])).tolist() == [2.5, 1.0, 4.0, 2.5]
+    assert spearman(np.arange(5.0), -np.arange(5.0)) == pytest.approx(-1.0)
+    rng = np.random.default_rng(0)
+    a = rng.integers(0, 7, 500).astype(np.float32)  # many ties
+    b = (a + rng.normal(0, 3, 500)).round()
+    assert spearman(a, b) == float(spearmanr(a, b).statistic)  # the same floating-point operations
+    assert math.isnan(spearman(np.ones(5), np.arange(5.0))) and math.isnan(spearman(np.arange(2.0), np.arange(2.0)))
+    assert math.isnan(spearman(np.r_[np.arange(4.0), np.nan], np.arange(5.0)))
