@@ -27,7 +27,8 @@ class _Recorder:
     """Stands in for a config: every attribute read is recorded and answered by the real one."""
 
     def __init__(self, obj: Any) -> None:
-        self._obj, self.read = obj, set()
+        self._obj = obj
+        self.read: set[str] = set()
 
     def __getattr__(self, name: str) -> Any:
         self.read.add(name)
