@@ -1,5 +1,6 @@
 """The studies of conf/study: `-S study=ped_cyc` (the paper's Table III) trains the pedestrian and cyclist
-group alone, on data with more of them, and reaches every stage from the data on; the default is no study."""
+group alone, on data with more of them, its detector sampling the foreground first, and reaches every stage
+from the data on; the default is no study."""
 
 from __future__ import annotations
 
@@ -29,8 +30,10 @@ def test_ped_cyc_is_the_group_alone_on_data_with_more_pedestrians_and_cyclists()
     for cls in ("pedestrians", "cyclists"):
         assert synth[f"{cls}_min"] > base[f"{cls}_min"] and synth[f"{cls}_max"] > base[f"{cls}_max"]
     changed = {k for k, v in flatten(study).items() if flatten(default).get(k) != v}
-    assert changed == {"profile.stereo_groups", *(f"data.synth.{c}_{m}" for c in ("pedestrians", "cyclists")
-                                                   for m in ("min", "max"))}  # fmt: skip
+    assert changed == {"profile.stereo_groups", "detector.foreground_share",
+                       *(f"data.synth.{c}_{m}" for c in ("pedestrians", "cyclists") for m in ("min", "max"))}  # fmt: skip
+    # the group's detector samples its points from the foreground first (the car default does not)
+    assert study["detector"]["foreground_share"] == 0.5 and default["detector"]["foreground_share"] == 0.0
     reached = stages_reached(default, study)  # by params (ingest and the others follow synthesize by their deps)
     assert {"synthesize", "train_stereo@ped_cyc", "train_detector@ped_cyc", "evaluate"} <= reached
     lidar = _params("study=ped_cyc", "clouds=lidar")  # a row of Table III's decomposition composes

@@ -142,8 +142,9 @@ def depth_noise(exp: Experiment) -> str:
 
 
 def refinement(exp: Experiment) -> str:
-    """The clouds' refinement options (``clouds.min_confidence`` > 0, ``clouds.instance_fit``) in words;
-    empty when off (or unset, as in runs older than the options)."""
+    """The options beyond the paper that change what the detector sees, in words: the clouds' refinement
+    (``clouds.min_confidence`` > 0, ``clouds.instance_fit``) and the input sampling's
+    ``detector.foreground_share`` > 0; empty when off (or unset, as in runs older than the options)."""
     parts = []
     threshold = float(exp.param("clouds.min_confidence") or 0.0)
     if threshold > 0:
@@ -151,6 +152,9 @@ def refinement(exp: Experiment) -> str:
     fit = str(exp.param("clouds.instance_fit") or "none")
     if fit != "none":
         parts.append(f"a {fit} fit per object")
+    share = float(exp.param("detector.foreground_share") or 0.0)
+    if share > 0:
+        parts.append(f"up to {share:g} of the input points from the foreground")
     return ", ".join(parts)
 
 

@@ -145,10 +145,14 @@ def test_the_gap_table_has_a_row_per_cloud_source_and_the_ablation_tables_none()
     refined = params("none", 0)  # a refinement option's run: a row of its own, never the method's
     refined["clouds"] = {"source": "stereo", "min_confidence": 0.7, "instance_fit": "none"}
     exps.append(Experiment("conf-s0", "r", refined, {"m/detection.json": detection(20.0), "m/stereo.json": stereo(0.05)}))
+    fg_first = params("none", 0)  # the input sampling's option: a row of its own too
+    fg_first["detector"] = {**fg_first.get("detector", {}), "foreground_share": 0.5}
+    exps.append(Experiment("fg-s0", "r", fg_first, {"m/detection.json": detection(21.0), "m/stereo.json": stereo(0.05)}))
     gap = build_table(_table("table_gap"), exps)
     # the paper-style order (upper bounds first), the full method's rows only, one per source
     assert list(gap.frame.index) == ["LiDAR (upper bound)", "completed GT depth (a perfect stereo network)",
                                      "our stereo network", "our stereo network + foreground points of confidence >= 0.7",
+                                     "our stereo network + up to 0.5 of the input points from the foreground",
                                      "OpenCV SGBM (no training)"]  # fmt: skip
     assert gap.frame.loc["our stereo network + foreground points of confidence >= 0.7", "experiments"] == "conf-s0"
     assert gap.frame.loc["LiDAR (upper bound)", "AP3D@0.5 moderate R40"] == 80.0 + 20 + 1  # loose +20, R40 +1
