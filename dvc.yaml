@@ -391,12 +391,7 @@ stages:
     params:
       - seed
       - fanout
-      - detector.sampling
-      - detector.far_depth
-      - detector.foreground_share
-      - detector.test_proposals
-      - detector.score_threshold
-      - detector.final_nms
+      - detector                # the whole section, as loaded: a training-only key retrains the model anyway
       - profile.detector.threads
       - class_groups.${item.group}
     outs:

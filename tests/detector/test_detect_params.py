@@ -1,51 +1,43 @@
-"""The detection stage declares (``params:`` of ``detect_shard`` in dvc.yaml) every ``detector`` key it reads.
+"""A change of any ``detector`` key re-runs detection.
 
-``detect_shard`` loads the whole ``detector`` section but declares only the keys detection uses, so a
-training-only knob does not re-run detection. What detection reads of the section is what
-:func:`pipeline.detector.run.detect_store` asks of it: ``point_sampling()`` and ``detect_config()``.
-The test records the fields those two read, and checks that the loop asks nothing else of the config, so a
-knob added to either without its dvc.yaml line (whose change would then not re-run detection) fails here."""
+``detect_shard`` loads the whole ``detector`` section (:func:`pipeline.detector.run.detect_store` asks it for
+``point_sampling()`` and ``detect_config()``), so it declares the section whole: a knob added to the section
+(its conf group and :class:`DetectorConfig`) needs no dvc.yaml line. That costs no cache hit: a key read only
+by training re-runs ``train_detector`` (which declares the section too), and its new model, a dependency of
+``detect_shard``, re-runs detection anyway."""
 
 from __future__ import annotations
 
-import inspect
-import re
 from pathlib import Path
-from typing import Any
 
 import yaml
 
-from pipeline.detector import run
-from pipeline.detector.config import DetectorConfig
-from stages.config import load_section
 from tests.stage_params import resolve_stages
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-class _Recorder:
-    """Stands in for a config: every attribute read is recorded and answered by the real one."""
-
-    def __init__(self, obj: Any) -> None:
-        self._obj = obj
-        self.read: set[str] = set()
-
-    def __getattr__(self, name: str) -> Any:
-        self.read.add(name)
-        return getattr(self._obj, name)
-
-
-def test_detection_declares_every_detector_key_it_reads() -> None:
+def _stages() -> dict[str, dict]:
     params = yaml.safe_load((ROOT / "params.yaml").read_text())
-    stages = resolve_stages(params)
-    shard = next(v for k, v in stages.items() if k.startswith("detect_shard@"))
-    declared = {k.split(".", 1)[1].split(".")[0] for k in shard["params"] if k.startswith("detector.")}
-    # detect_store asks the config for these two and nothing else
-    used = set(re.findall(r"\bdet\.(\w+)", inspect.getsource(run.detect_store)))
-    assert used == {"detect_config", "point_sampling"}, used
-    rec = _Recorder(load_section(params, "detector", DetectorConfig))
-    DetectorConfig.point_sampling(rec)  # type: ignore[arg-type]
-    DetectorConfig.detect_config(rec)  # type: ignore[arg-type]
-    assert rec.read and rec.read <= declared, rec.read - declared
-    # and the declared keys are read (no stale declaration re-runs detection for nothing)
-    assert declared == rec.read, declared - rec.read
+    return resolve_stages(params)
+
+
+def test_detection_and_training_declare_the_whole_detector_section() -> None:
+    stages = _stages()
+    shards = {k: v for k, v in stages.items() if k.startswith("detect_shard@")}
+    trains = {k: v for k, v in stages.items() if k.startswith("train_detector@")}
+    assert shards and trains
+    for name, stage in [*shards.items(), *trains.items()]:
+        assert "detector" in stage["params"], name
+        # no narrow detector.* line beside it (a reader would take it for the list of keys read)
+        assert not [k for k in stage["params"] if k.startswith("detector.")], name
+
+
+def test_detection_depends_on_its_group_model() -> None:
+    stages = _stages()
+    for name, stage in stages.items():
+        if not name.startswith("detect_shard@"):
+            continue
+        group = name.split("@", 1)[1].rsplit("-", 1)[0]
+        (model,) = [o for o in stages[f"train_detector@{group}"]["outs"] if str(o).endswith(".pt")]
+        assert model in stage["deps"], (name, model)
