@@ -1,0 +1,53 @@
+"""The layers import downwards only: the library never imports a stage; benchmarks take the library's code and,
+of ``stages/``, only the params layer (the loaders of a workspace's ``params.yaml`` and its composition).
+
+A benchmark that imported a stage module's logic would break when the stage is thinned or renamed, and would
+measure code no library test covers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tests.stage_deps import ROOT, _imported_names
+
+# what of stages/ a benchmark may import: reading params is a stage's job (DESIGN), and a benchmark run
+# against a workspace reads them the way a stage does
+PARAMS_LAYER = frozenset({"stages", "stages.config", "stages.compose_params"})
+
+
+def _stage_imports(path: Path, module: str) -> set[str]:
+    names = _imported_names(path, module)
+    return {n for n in names if n == "stages" or n.startswith("stages.")}
+
+
+def _outside_params_layer(names: set[str]) -> set[str]:
+    """Of ``names``, those outside the params layer (``from stages.config import x`` also yields ``stages.config.x``)."""
+    inside = tuple(m + "." for m in PARAMS_LAYER - {"stages"})
+    return {n for n in names if n not in PARAMS_LAYER and not n.startswith(inside)}
+
+
+def test_the_library_imports_no_stage() -> None:
+    bad = {}
+    for path in sorted((ROOT / "pipeline").rglob("*.py")):
+        module = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+        found = _stage_imports(path, module)
+        if found:
+            bad[str(path.relative_to(ROOT))] = sorted(found)
+    assert not bad, bad
+
+
+def test_benchmarks_import_only_the_params_layer_of_stages() -> None:
+    bad = {}
+    for path in sorted((ROOT / "benchmarks").glob("*.py")):
+        found = _outside_params_layer(_stage_imports(path, "benchmarks." + path.stem))
+        if found:
+            bad[path.name] = sorted(found)
+    assert not bad, bad
+
+
+def test_the_check_sees_a_stage_import(tmp_path: Path) -> None:
+    """The scan is not blind: a benchmark importing a stage's helper is found."""
+    bench = tmp_path / "bench_x.py"
+    bench.write_text("from stages.train_stereo import main\nfrom stages.config import read_params\n")
+    found = _outside_params_layer(_stage_imports(bench, "benchmarks.bench_x"))
+    assert found == {"stages.train_stereo", "stages.train_stereo.main"}
