@@ -10,6 +10,7 @@ defaults:
   - detector: pointrcnn
   - ablation: none        # none | one file per row of the paper's ablation table
   - study: none           # none | ped_cyc (Table III: the pedestrian and cyclist group, data with more of them)
+  - optional study_profile: ${study}_${profile}   # a study's settings for one profile (conf/study_profile/), if any
   - _self_
 
 seed: 0
