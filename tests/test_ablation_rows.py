@@ -20,9 +20,12 @@ ROWS = sorted(p.stem for p in (ROOT / "conf/ablation").glob("*.yaml"))
 UPSTREAM = {"synthesize", "ingest", "depth_gt", "mask_gt"}  # the data: no ablation row touches it
 EXPECTED = {
     "none": set(),  # the default composition itself (Table IV's full row, Table V's estimated masks)
-    "hd3_baseline": {"train_stereo@car", "train_detector@car", "report"},
-    "split_depth": {"train_stereo@car", "train_detector@car", "report"},
-    "split_depth_pc": {"train_detector@car", "report"},  # the default stereo; only the confidence channel goes
+    # detection declares the whole detector section, so the confidence switch names it too (its new model
+    # would re-run it anyway)
+    "hd3_baseline": {"train_stereo@car", "train_detector@car", "detect_shard@car-0", "report"},
+    "split_depth": {"train_stereo@car", "train_detector@car", "detect_shard@car-0", "report"},
+    # the default stereo; only the confidence channel goes
+    "split_depth_pc": {"train_detector@car", "detect_shard@car-0", "report"},
     # stereo models train on GT masks either way
     "labelled_masks": {"infer_stereo_shard@0", "infer_stereo", "clouds_shard@0", "clouds", "report"},
 }

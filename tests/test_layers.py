@@ -21,7 +21,8 @@ def _stage_imports(path: Path, module: str) -> set[str]:
 
 
 def _outside_params_layer(names: set[str]) -> set[str]:
-    """Of ``names``, those outside the params layer (``from stages.config import x`` also yields ``stages.config.x``)."""
+    """Of ``names``, those outside the params layer (``from stages.config import x`` also yields
+    ``stages.config.x``)."""
     inside = tuple(m + "." for m in PARAMS_LAYER - {"stages"})
     return {n for n in names if n not in PARAMS_LAYER and not n.startswith(inside)}
 

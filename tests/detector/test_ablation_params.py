@@ -55,4 +55,5 @@ def test_confidence_row_changes_only_the_detector_training() -> None:
     stages = _stage_params(none)
     differing = {s.split("@")[0] for s, keys in stages.items() if any(_get(none, k) != _get(row, k) for k in keys)}
     # detect follows through the model file; only stages after the detector may read the switch too
-    assert "train_detector" in differing and differing <= {"train_detector", "detect", "evaluate", "report"}
+    after = {"train_detector", "detect_shard", "detect", "evaluate", "report"}
+    assert "train_detector" in differing and differing <= after
