@@ -7,7 +7,7 @@ the group, ``plane`` (4,) ground plane ``a x + b y + c z + d = 0`` (rect frame),
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -103,15 +103,21 @@ def labels_to_targets(labels: Labels, classes: tuple[str, ...], train: bool) -> 
 
 @dataclass
 class CloudSet:
-    """Clouds of one split (clouds store) with the group's GT from the frames store."""
+    """Clouds of one split (clouds store) with the group's GT from the frames store.
+
+    With ``cache`` each frame is read from the stores once and kept in memory, its arrays read-only
+    (training reads every frame once per epoch; a frame's zarr reads cost more than its augmentation).
+    """
 
     clouds_path: str | Path
     frames_path: str | Path
     split: str
     classes: tuple[str, ...]
     train: bool
+    cache: bool = False
 
     def __post_init__(self) -> None:
+        self._cache: dict[int, dict[str, Any]] = {}
         self._clouds = StoreReader(self.clouds_path, CLOUDS).split(self.split)
         frames = StoreReader(self.frames_path, FRAMES).split(self.split)
         self.frame_ids = self._clouds.frame_ids
@@ -129,6 +135,17 @@ class CloudSet:
         return columns_to_labels(self._frames.ragged("labels", i, "values"), self._frames.ragged("labels", i, "type"))
 
     def __getitem__(self, i: int) -> dict[str, Any]:
+        if not self.cache:
+            return self._read(i)
+        if i not in self._cache:
+            sample = self._read(i)
+            for v in sample.values():
+                if isinstance(v, np.ndarray):
+                    v.flags.writeable = False
+            self._cache[i] = sample
+        return dict(self._cache[i])
+
+    def _read(self, i: int) -> dict[str, Any]:
         pts = np.asarray(self._clouds.ragged("points", i, "values"), np.float32)
         if pts.ndim != 2 or pts.shape[1] != 4:
             raise DetectorInputError(
@@ -161,6 +178,10 @@ class GTDatabase:
     boxes: np.ndarray  # (D, 7)
     box_class: np.ndarray  # (D,)
     points: list[np.ndarray]  # D arrays (M_d, 4)
+    sizes: np.ndarray = field(init=False)  # (D,) points per object
+
+    def __post_init__(self) -> None:
+        self.sizes = np.array([len(p) for p in self.points], np.int64)
 
     @classmethod
     def build(cls, dataset: CloudSet, min_points: int = 5) -> GTDatabase:
@@ -189,17 +210,35 @@ def _plane_height(plane: np.ndarray, x: float, z: float) -> float | None:
     return (-d - a * x - c * z) / b
 
 
+def _near_bev(x: np.ndarray, z: np.ndarray, box: np.ndarray, reach: float) -> np.ndarray:
+    """(M,) x, z rect-frame metres -> (M,) bool: within ``reach`` m of ``box``'s centre along x and z
+    (a conservative pre-filter: every point of a box's footprint is within half its diagonal)."""
+    return (np.abs(x - box[3]) <= reach) & (np.abs(z - box[5]) <= reach)
+
+
+def _half_diagonal(boxes: np.ndarray) -> np.ndarray:
+    """(..., 7) camera boxes -> (...,) half the diagonal of the BEV footprint (m), with 1 mm to spare."""
+    return 0.5 * np.hypot(boxes[..., 1], boxes[..., 2]) + 1e-3
+
+
 def gt_sample(sample: dict[str, Any], db: GTDatabase, cfg: AugmentConfig, rng: np.random.Generator) -> dict[str, Any]:
     """Paste extra database objects into the frame (PointRCNN's ``gt_aug``): each keeps its x, z and is
     put on the frame's ground plane; it must not collide (3D IoU 0 with every box grown by 0.5 m in w
-    and l); the frame's points inside the new box (2 m taller) are removed."""
+    and l); the frame's points inside the new box (2 m taller) are removed.
+
+    Boxes whose footprints cannot touch (centres further apart than their half diagonals) skip the IoU,
+    and only points near a new box are tested against it: the result is that of testing all of them."""
     if len(db) == 0:
         return sample
     n_extra = int(rng.integers(cfg.gt_sample_range[0], cfg.gt_sample_range[1]))
-    hard = np.flatnonzero(np.array([len(p) <= cfg.hard_max_points for p in db.points]))
-    easy = np.flatnonzero(np.array([len(p) > cfg.hard_max_points for p in db.points]))
+    hard = np.flatnonzero(db.sizes <= cfg.hard_max_points)
+    easy = np.flatnonzero(db.sizes > cfg.hard_max_points)
+    grown = np.array(sample["boxes"], np.float64).reshape(-1, 7).copy()
+    grown[:, 1:3] += 0.5
     boxes, cls, pts = list(sample["boxes"]), list(sample["box_class"]), sample["points"]
     kind = sample.get("kind")
+    px, pz = pts[:, 0], pts[:, 2]
+    removed = np.zeros(len(pts), bool)
     added: list[np.ndarray] = []
     for _ in range(cfg.gt_sample_tries):
         if len(added) >= n_extra:
@@ -214,29 +253,30 @@ def gt_sample(sample: dict[str, Any], db: GTDatabase, cfg: AugmentConfig, rng: n
         box[4] = y
         if not (AREA_SCOPE[0][0] <= box[3] <= AREA_SCOPE[0][1] and AREA_SCOPE[2][0] <= box[5] <= AREA_SCOPE[2][1]):
             continue
-        if boxes:
-            grown = np.array(boxes, np.float64).reshape(-1, 7).copy()
-            grown[:, 1:3] += 0.5
-            cand = box.copy()
-            cand[1:3] += 0.5
-            if np.any(box3d_overlap(cand[None], grown) > 0):
+        cand = box.copy()
+        cand[1:3] += 0.5
+        if len(grown):
+            gap = np.hypot(grown[:, 3] - cand[3], grown[:, 5] - cand[5])
+            near = gap <= _half_diagonal(grown) + _half_diagonal(cand)
+            if near.any() and np.any(box3d_overlap(cand[None], grown[near]) > 0):
                 continue
         obj = db.points[d].copy()
         obj[:, 1] -= move
         tall = box.copy()
         tall[0] += 2.0
-        keep = ~points_in_boxes(pts[:, :3], tall[None])[:, 0]
-        pts = pts[keep]
-        kind = None if kind is None else kind[keep]
+        idx = np.flatnonzero(_near_bev(px, pz, tall, float(_half_diagonal(tall))))
+        removed[idx[points_in_boxes(pts[idx, :3], tall[None])[:, 0]]] = True
         added.append(obj)
         boxes.append(box)
+        grown = np.vstack([grown, cand[None]])
         cls.append(int(db.box_class[d]))
     if not added:
         return sample
+    keep = ~removed
     out = dict(sample)
-    out["points"] = np.concatenate([pts, *added]).astype(np.float32)
+    out["points"] = np.concatenate([pts[keep], *added]).astype(np.float32)
     if kind is not None:  # a pasted object's points are foreground
-        out["kind"] = np.concatenate([kind, np.zeros(sum(len(a) for a in added), np.uint8)])
+        out["kind"] = np.concatenate([kind[keep], np.zeros(sum(len(a) for a in added), np.uint8)])
     out["boxes"] = np.array(boxes, np.float64).reshape(-1, 7)
     out["box_class"] = np.array(cls, np.int64)
     return out

@@ -42,7 +42,7 @@ class PointMLP(nn.Module):
             if self.norms is not None:
                 x = self.norms[i](x)
             if self.last_relu or i < len(self.linears) - 1:
-                x = torch.relu(x)
+                x = torch.relu_(x)  # in place: the Linear / BatchNorm before it keeps its input, not its output
         return x.reshape(*lead, x.shape[-1])
 
 

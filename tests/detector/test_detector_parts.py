@@ -200,6 +200,84 @@ def test_gt_sampling_keeps_each_point_s_kind_and_pastes_foreground() -> None:
     assert np.array_equal(out["points"][out["kind"] == 0], obj)
 
 
+def _gt_sample_reference(sample: dict, db: GTDatabase, cfg: AugmentConfig, rng: np.random.Generator) -> dict:
+    """PointRCNN's gt_aug written plainly: the IoU against every box, every point tested against every new box."""
+    from pipeline.detector.data import AREA_SCOPE, _plane_height
+    from pipeline.geometry.boxes import points_in_boxes
+    from pipeline.geometry.iou import box3d_overlap
+
+    n_extra = int(rng.integers(cfg.gt_sample_range[0], cfg.gt_sample_range[1]))
+    hard = np.flatnonzero(np.array([len(p) <= cfg.hard_max_points for p in db.points]))
+    easy = np.flatnonzero(np.array([len(p) > cfg.hard_max_points for p in db.points]))
+    boxes, cls, pts, kind = list(sample["boxes"]), list(sample["box_class"]), sample["points"], sample["kind"]
+    added: list[np.ndarray] = []
+    for _ in range(cfg.gt_sample_tries):
+        if len(added) >= n_extra:
+            break
+        pool = hard if (len(hard) and (rng.random() < cfg.hard_fraction or not len(easy))) else easy
+        d = int(pool[rng.integers(len(pool))])
+        box = db.boxes[d].copy()
+        y = _plane_height(sample["plane"], box[3], box[5])
+        move = box[4] - y
+        box[4] = y
+        if not (AREA_SCOPE[0][0] <= box[3] <= AREA_SCOPE[0][1] and AREA_SCOPE[2][0] <= box[5] <= AREA_SCOPE[2][1]):
+            continue
+        if boxes:
+            grown = np.array(boxes, np.float64).reshape(-1, 7).copy()
+            grown[:, 1:3] += 0.5
+            cand = box.copy()
+            cand[1:3] += 0.5
+            if np.any(box3d_overlap(cand[None], grown) > 0):
+                continue
+        obj = db.points[d].copy()
+        obj[:, 1] -= move
+        tall = box.copy()
+        tall[0] += 2.0
+        keep = ~points_in_boxes(pts[:, :3], tall[None])[:, 0]
+        pts, kind = pts[keep], kind[keep]
+        added.append(obj)
+        boxes.append(box)
+        cls.append(int(db.box_class[d]))
+    if not added:
+        return sample
+    return {"points": np.concatenate([pts, *added]).astype(np.float32),
+            "kind": np.concatenate([kind, np.zeros(sum(len(a) for a in added), np.uint8)]),
+            "boxes": np.array(boxes, np.float64).reshape(-1, 7), "box_class": np.array(cls, np.int64)}  # fmt: skip
+
+
+def test_gt_sampling_matches_the_plain_algorithm_exactly() -> None:
+    """The pre-filtered collision and removal tests give the very arrays of testing every box and point:
+    crowded frames (collisions refused), objects pasted onto ground points (points removed), both pools."""
+    rng = np.random.default_rng(4)
+    objs, dboxes = [], []
+    for _ in range(40):
+        h, w, l = rng.uniform(1.4, 1.7), rng.uniform(1.5, 1.9), rng.uniform(3.5, 4.5)
+        box = [h, w, l, rng.uniform(-25, 25), 1.65, rng.uniform(5, 60), rng.uniform(-np.pi, np.pi)]
+        n = int(rng.choice([20, 300]))
+        objs.append(np.column_stack([box[3] + rng.uniform(-1, 1, n), rng.uniform(0.2, 1.6, n),
+                                     box[5] + rng.uniform(-1, 1, n), rng.random(n)]).astype(np.float32))  # fmt: skip
+        dboxes.append(box)
+    db = GTDatabase(np.array(dboxes), np.zeros(40, np.int64), objs)
+    aug = AugmentConfig(rotation=0.0, scale=(1.0, 1.0), flip=False, gt_sampling=True, gt_sample_min_points=5,
+                        gt_sample_tries=60, hard_fraction=0.6, hard_max_points=100, gt_sample_range=(8, 14))  # fmt: skip
+    removed = pasted = 0
+    for seed in range(8):
+        g = np.random.default_rng(seed)
+        n = 20000
+        pts = np.column_stack([g.uniform(-30, 30, n), g.uniform(0.0, 1.7, n), g.uniform(2, 65, n),
+                               g.random(n)]).astype(np.float32)  # fmt: skip
+        own = db.boxes[g.choice(40, 5, replace=False)].copy()
+        sample = {"points": pts, "kind": g.integers(1, 3, n).astype(np.uint8), "boxes": own,
+                  "box_class": np.zeros(5, np.int64), "plane": np.array([0.01, -1.0, 0.02, 1.65])}  # fmt: skip
+        ref = _gt_sample_reference(sample, db, aug, np.random.default_rng(seed))
+        out = gt_sample(sample, db, aug, np.random.default_rng(seed))
+        for key in ("points", "kind", "boxes", "box_class"):
+            assert out[key].dtype == ref[key].dtype and np.array_equal(out[key], ref[key]), (seed, key)
+        pasted += len(out["boxes"]) - 5
+        removed += n - int((out["kind"] != 0).sum())  # the frame's points inside pasted boxes
+    assert pasted >= 8 * 5 and removed > 100
+
+
 def test_half_far_sampling_takes_half_of_the_points_beyond_the_split() -> None:
     """The paper's rule: of 40 points from 60 near (10 m) and 40 far (25 m) ones at a 20 m split, 20 each;
     a side with too few points gives all of them and the other side fills the rest."""

@@ -124,6 +124,25 @@ def test_train_detect_evaluate(workdir: Path) -> None:
         assert 0 <= r["recall_0.7"] <= r["recall_0.5"] <= 1
 
 
+def test_a_cached_cloud_set_gives_the_stores_arrays_read_only(workdir: Path) -> None:
+    """Training keeps each frame in memory after its first read: the same arrays as reading the stores, and
+    an augmentation that wrote into one in place would fail loudly instead of changing the next epoch."""
+    from pipeline.detector.data import CloudSet
+
+    args = (workdir / "clouds" / "car.zarr", workdir / "frames.zarr", "train", ("Car",), True)
+    plain, cached = CloudSet(*args), CloudSet(*args, cache=True)
+    for i in range(len(plain)):
+        a, b, again = plain[i], cached[i], cached[i]
+        assert a.keys() == b.keys()
+        for key, value in a.items():
+            assert np.array_equal(value, b[key]) and np.array_equal(value, again[key]), key
+        assert b["points"] is again["points"]  # read once
+        with pytest.raises(ValueError, match="read-only"):
+            b["points"][0, 0] = 1.0
+        b["points"] = np.zeros((1, 4), np.float32)  # the sample dict is the caller's own
+        assert cached[i]["points"].shape == a["points"].shape
+
+
 def test_confidence_model_refuses_clouds_without_confidence(trained: Path, tmp_path: Path) -> None:
     params = _params(trained)
     model = trained / "models" / "car.pt"
