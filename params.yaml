@@ -140,6 +140,7 @@ profile:
     nproc: 2
     device: cpu
     threads: 0
+    cache_mb: 2048
 stereo:
   name: hd3_split
   model:

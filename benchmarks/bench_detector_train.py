@@ -48,7 +48,7 @@ def main() -> None:
     cfg = DetectorNetConfig.build(classes, det, prof)
     clouds = Path(paths.clouds_dir) / f"{args.group}.zarr"
     plain = CloudSet(clouds, paths.frames, "train", classes, train=True)
-    cached = CloudSet(clouds, paths.frames, "train", classes, train=True, cache=True)
+    cached = CloudSet(clouds, paths.frames, "train", classes, train=True, cache_bytes=2**40)
     n = min(args.samples, len(plain))
     read = []
     for i in range(n):

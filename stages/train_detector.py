@@ -95,7 +95,7 @@ def train(group: str, params: dict[str, Any]) -> None:
     cfg = DetectorNetConfig.build(classes, det, prof)
     source = clouds_path(paths.clouds_dir, group)
     kind = channel_kind(source)
-    base = CloudSet(source, paths.frames, "train", classes, train=True, cache=True)
+    base = CloudSet(source, paths.frames, "train", classes, train=True, cache_bytes=prof.cache_mb * 2**20)
     data = UsableFrames(base)
     if len(data) == 0:
         raise ValueError(f"{source}: no train frame has points inside the detector's area scope {AREA_SCOPE}")

@@ -80,3 +80,5 @@ detector:                   # PointRCNN sizes and schedules (structure and const
   device: cpu
   threads: 0                # torch threads per process (0: OMP_NUM_THREADS where set, else every core; the
                             # launcher of nproc > 1 sets it to cores / nproc unless set)
+  cache_mb: 2048            # train frames kept in memory per process after their first read (MiB; 0: read
+                            # every epoch): the data path per sample 44 -> 15 ms (docs/experiments/detector-training-speed.md)

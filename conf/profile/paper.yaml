@@ -72,3 +72,4 @@ detector:                   # the published PointRCNN (tools/cfgs/default.yaml; 
   nproc: 1
   device: cuda
   threads: 0
+  cache_mb: 0               # the DataLoader's workers read ahead (a cache would be one per worker)

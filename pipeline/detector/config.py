@@ -227,10 +227,13 @@ class DetectorTrainConfig(NetSizes):
     nproc: int
     device: str
     threads: int  # torch intra-op threads of the detector stages (0: torch's default)
+    cache_mb: int  # train frames kept in memory per process, MiB (0: read from the stores every epoch)
 
     def __post_init__(self) -> None:
         NetSizes.__post_init__(self)
         _tuples(self, ("gt_sample_range",))
+        if self.cache_mb < 0:
+            raise ValueError(f"profile.detector.cache_mb must be >= 0, got {self.cache_mb}")
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -105,7 +105,8 @@ def labels_to_targets(labels: Labels, classes: tuple[str, ...], train: bool) -> 
 class CloudSet:
     """Clouds of one split (clouds store) with the group's GT from the frames store.
 
-    With ``cache`` each frame is read from the stores once and kept in memory, its arrays read-only
+    With ``cache_bytes`` > 0 each frame is read from the stores once and kept in memory, its arrays
+    read-only, until the kept arrays reach ``cache_bytes``; later frames are read on every access
     (training reads every frame once per epoch; a frame's zarr reads cost more than its augmentation).
     """
 
@@ -114,10 +115,11 @@ class CloudSet:
     split: str
     classes: tuple[str, ...]
     train: bool
-    cache: bool = False
+    cache_bytes: int = 0
 
     def __post_init__(self) -> None:
         self._cache: dict[int, dict[str, Any]] = {}
+        self.cached_bytes = 0
         self._clouds = StoreReader(self.clouds_path, CLOUDS).split(self.split)
         frames = StoreReader(self.frames_path, FRAMES).split(self.split)
         self.frame_ids = self._clouds.frame_ids
@@ -135,15 +137,18 @@ class CloudSet:
         return columns_to_labels(self._frames.ragged("labels", i, "values"), self._frames.ragged("labels", i, "type"))
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        if not self.cache:
-            return self._read(i)
-        if i not in self._cache:
-            sample = self._read(i)
+        if i in self._cache:
+            return dict(self._cache[i])
+        sample = self._read(i)
+        size = sum(v.nbytes for v in sample.values() if isinstance(v, np.ndarray))
+        if self.cached_bytes + size <= self.cache_bytes:
             for v in sample.values():
                 if isinstance(v, np.ndarray):
                     v.flags.writeable = False
             self._cache[i] = sample
-        return dict(self._cache[i])
+            self.cached_bytes += size
+            return dict(sample)
+        return sample
 
     def _read(self, i: int) -> dict[str, Any]:
         pts = np.asarray(self._clouds.ragged("points", i, "values"), np.float32)

@@ -125,12 +125,13 @@ def test_train_detect_evaluate(workdir: Path) -> None:
 
 
 def test_a_cached_cloud_set_gives_the_stores_arrays_read_only(workdir: Path) -> None:
-    """Training keeps each frame in memory after its first read: the same arrays as reading the stores, and
-    an augmentation that wrote into one in place would fail loudly instead of changing the next epoch."""
+    """Training keeps each frame in memory after its first read, up to its budget: the same arrays as reading
+    the stores, and an augmentation that wrote into a kept one in place fails loudly instead of changing the
+    next epoch; frames beyond the budget are read again each time."""
     from pipeline.detector.data import CloudSet
 
     args = (workdir / "clouds" / "car.zarr", workdir / "frames.zarr", "train", ("Car",), True)
-    plain, cached = CloudSet(*args), CloudSet(*args, cache=True)
+    plain, cached = CloudSet(*args), CloudSet(*args, cache_bytes=2**30)
     for i in range(len(plain)):
         a, b, again = plain[i], cached[i], cached[i]
         assert a.keys() == b.keys()
@@ -141,6 +142,12 @@ def test_a_cached_cloud_set_gives_the_stores_arrays_read_only(workdir: Path) -> 
             b["points"][0, 0] = 1.0
         b["points"] = np.zeros((1, 4), np.float32)  # the sample dict is the caller's own
         assert cached[i]["points"].shape == a["points"].shape
+    first = sum(v.nbytes for v in plain[0].values() if isinstance(v, np.ndarray))  # room for frame 0 alone
+    small = CloudSet(*args, cache_bytes=first)
+    kept = [small[i]["points"] is small[i]["points"] for i in range(len(plain))]
+    assert kept[0] and not any(kept[1:]) and small.cached_bytes == first
+    assert all(np.array_equal(small[i]["points"], plain[i]["points"]) for i in range(len(plain)))
+    assert not any(plain[i]["points"] is plain[i]["points"] for i in range(len(plain)))  # no budget: no cache
 
 
 def test_confidence_model_refuses_clouds_without_confidence(trained: Path, tmp_path: Path) -> None:
