@@ -38,7 +38,6 @@ stages:
       pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/frame.py,
       pipeline/kitti/images.py, pipeline/kitti/ingest.py, pipeline/kitti/labels.py, pipeline/kitti/layout.py,
       pipeline/kitti/planes.py, pipeline/kitti/velodyne.py,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/config.py, stages/ingest.py]
     params:
       - data.splits
@@ -55,7 +54,6 @@ stages:
       pipeline/depth/ground_truth.py, pipeline/depth/ip_basic.py, pipeline/depth/kernels.py,
       pipeline/depth/projection.py,
       pipeline/geometry/__init__.py, pipeline/geometry/calibration.py, pipeline/geometry/frames.py,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/config.py, stages/depth_gt.py]
     params:
       - depth_gt
@@ -75,7 +73,6 @@ stages:
       pipeline/geometry/frames.py,
       pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
       pipeline/masks/__init__.py, pipeline/masks/gt.py,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/config.py, stages/mask_gt.py]
     params:
       - mask_gt
@@ -103,7 +100,6 @@ stages:
         pipeline/stereo/density.py, pipeline/stereo/images.py, pipeline/stereo/inference.py, pipeline/stereo/losses.py,
         pipeline/stereo/model.py, pipeline/stereo/persist.py, pipeline/stereo/training.py,
         pipeline/stereo/training_data.py,
-        pipeline/synth/__init__.py, pipeline/synth/config.py,
         pipeline/train,
         stages/__init__.py, stages/config.py, stages/train_stereo.py]
       params:
@@ -137,7 +133,6 @@ stages:
         pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
         pipeline/masks/__init__.py, pipeline/masks/gt.py,
         pipeline/stereo,
-        pipeline/synth/__init__.py, pipeline/synth/config.py,
         pipeline/train,
         stages/__init__.py, stages/config.py, stages/fanout.py, stages/infer_stereo.py]
       params:
@@ -162,7 +157,6 @@ stages:
       pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
       pipeline/masks/__init__.py, pipeline/masks/gt.py,
       pipeline/stereo,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       pipeline/train,
       stages/__init__.py, stages/config.py, stages/fanout.py, stages/infer_stereo.py]
     params:
@@ -190,7 +184,6 @@ stages:
       pipeline/__init__.py, pipeline/classes.py, pipeline/framewise.py, pipeline/parallel.py, pipeline/progress.py,
       pipeline/store.py,
       pipeline/eval/__init__.py, pipeline/eval/sgbm_store.py, pipeline/eval/stereo_baselines.py,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/config.py, stages/sgbm.py]
     params:
       - stereo_eval.sgbm
@@ -204,7 +197,6 @@ stages:
     deps: ["${paths.frames}", "${paths.masks_gt}",
       pipeline/__init__.py, pipeline/classes.py, pipeline/progress.py, pipeline/store.py,
       pipeline/masks/__init__.py, pipeline/masks/segment.py, pipeline/masks/segnet.py,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       pipeline/train,
       stages/__init__.py, stages/config.py, stages/train_seg.py]
     params:
@@ -227,7 +219,6 @@ stages:
       deps: ["${paths.frames}", "${paths.masks_gt}", "${paths.seg_model}",
         pipeline/__init__.py, pipeline/classes.py, pipeline/jsonio.py, pipeline/progress.py, pipeline/store.py,
         pipeline/masks/__init__.py, pipeline/masks/segment.py, pipeline/masks/segnet.py,
-        pipeline/synth/__init__.py, pipeline/synth/config.py,
         pipeline/train,
         stages/__init__.py, stages/config.py, stages/segment.py]
       params:
@@ -251,7 +242,6 @@ stages:
         pipeline/store.py,
         pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/images.py, pipeline/kitti/labels.py,
         pipeline/masks/__init__.py, pipeline/masks/external.py,
-        pipeline/synth/__init__.py, pipeline/synth/config.py,
         stages/__init__.py, stages/config.py, stages/masks_external.py]
       params:
         - masks.name
@@ -279,7 +269,6 @@ stages:
         pipeline/geometry/frames.py, pipeline/geometry/iou.py, pipeline/geometry/planes.py,
         pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
         pipeline/kitti/layout.py,
-        pipeline/synth/__init__.py, pipeline/synth/config.py,
         stages/__init__.py, stages/clouds.py, stages/config.py, stages/fanout.py]
       params:
         - seed
@@ -306,7 +295,6 @@ stages:
       pipeline/geometry/frames.py, pipeline/geometry/iou.py, pipeline/geometry/planes.py,
       pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
       pipeline/kitti/layout.py,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/clouds.py, stages/config.py, stages/fanout.py]
     params:
       - fanout
@@ -328,7 +316,6 @@ stages:
       pipeline/geometry/__init__.py, pipeline/geometry/calibration.py, pipeline/geometry/frames.py,
       pipeline/kitti/__init__.py, pipeline/kitti/calib.py, pipeline/kitti/errors.py, pipeline/kitti/export.py,
       pipeline/kitti/layout.py, pipeline/kitti/planes.py, pipeline/kitti/velodyne.py,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/config.py, stages/export_clouds.py]
     params:
       - export_clouds
@@ -349,7 +336,6 @@ stages:
         pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
         pipeline/geometry/frames.py, pipeline/geometry/iou.py,
         pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
-        pipeline/synth/__init__.py, pipeline/synth/config.py,
         pipeline/train,
         stages/__init__.py, stages/config.py, stages/detector_common.py, stages/train_detector.py]
       params:
@@ -385,7 +371,6 @@ stages:
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py, pipeline/geometry/iou.py,
       pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       pipeline/train,
       stages/__init__.py, stages/config.py, stages/detect.py, stages/detector_common.py, stages/fanout.py]
     params:
@@ -412,7 +397,6 @@ stages:
         pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
         pipeline/geometry/frames.py, pipeline/geometry/iou.py,
         pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py,
-        pipeline/synth/__init__.py, pipeline/synth/config.py,
         pipeline/train,
         stages/__init__.py, stages/config.py, stages/detect.py, stages/detector_common.py, stages/fanout.py]
       params:
@@ -453,7 +437,6 @@ stages:
     deps: ["${paths.frames}", "${paths.detection_results}",
       pipeline/__init__.py, pipeline/classes.py, pipeline/store.py,
       pipeline/kitti/__init__.py, pipeline/kitti/errors.py, pipeline/kitti/labels.py, pipeline/kitti/submission.py,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/config.py, stages/submission.py]
     params:
       - data.name
@@ -469,7 +452,6 @@ stages:
       pipeline/geometry/__init__.py, pipeline/geometry/boxes.py, pipeline/geometry/calibration.py,
       pipeline/geometry/frames.py, pipeline/geometry/points.py,
       pipeline/report,
-      pipeline/synth/__init__.py, pipeline/synth/config.py,
       stages/__init__.py, stages/config.py, stages/report.py]
     params:
       - seed

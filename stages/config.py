@@ -5,7 +5,8 @@ sections it reads with :func:`load_section`; an unknown key or a value of the wr
 that names the key, before any work is done.
 
 Each knob is declared once. A section that belongs to one library domain has the library's dataclass as
-its schema: ``data.synth`` is :class:`pipeline.synth.config.SynthConfig`, ``clouds`` is
+its schema: ``data.synth`` is :class:`pipeline.synth.config.SynthConfig` (loaded on its own by the stages that
+read it, ``load_section(params, "data.synth", SynthConfig)``), ``clouds`` is
 :class:`pipeline.clouds.build.CloudsConfig`, ``detector`` and ``profile.detector`` are
 :class:`pipeline.detector.config.DetectorConfig` and :class:`~pipeline.detector.config.DetectorTrainConfig`
 (loaded on their own by the detector stages), ``stereo`` and ``profile.stereo`` are
@@ -29,7 +30,6 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from pipeline.classes import ClassGroupError, group_classes
-from pipeline.synth.config import SynthConfig
 
 T = TypeVar("T")
 
@@ -65,7 +65,9 @@ class DataConfig:
     name: str
     root: str
     splits: list[str]
-    synth: SynthConfig = field(default_factory=SynthConfig)
+    # the synthetic world's knobs: schema pipeline.synth.config.SynthConfig, loaded by the stages that read them
+    # (load_section(params, "data.synth", ...)), so the other stages do not import it, nor re-run on its edits
+    synth: dict[str, Any]
 
 
 @dataclass(frozen=True)

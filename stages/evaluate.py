@@ -29,6 +29,7 @@ from pipeline.jsonio import write_json
 from pipeline.kitti.labels import Labels, columns_to_labels, write_labels
 from pipeline.progress import summary_line
 from pipeline.store import DETECTIONS, FRAMES, StoreReader, staged_dir
+from pipeline.synth.config import SynthConfig
 from stages.config import (
     DataConfig,
     PathsConfig,
@@ -77,7 +78,7 @@ def run(params: dict[str, Any]) -> dict[str, Any]:
     classes = [c for g in groups for c in read_class_group(params, g)]
     eval_classes = [c for c in classes if c in ("Car", "Pedestrian", "Cyclist")]
     data = load_section(params, "data", DataConfig)
-    scale = float(data.synth.scale) if data.name == "synthetic" else 1.0
+    scale = float(load_section(params, "data.synth", SynthConfig).scale) if data.name == "synthetic" else 1.0
     min_height = [h * scale for h in MIN_HEIGHT]
     frames = StoreReader(paths.frames, FRAMES)
     stores = {g: StoreReader(Path(paths.detections_dir) / f"{g}.zarr", DETECTIONS) for g in groups}

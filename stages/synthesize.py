@@ -12,6 +12,7 @@ from pathlib import Path
 
 from pipeline.progress import summary_line
 from pipeline.store import staged_dir
+from pipeline.synth.config import SynthConfig
 from pipeline.synth.writer import synthesize
 from stages.config import DataConfig, PathsConfig, ProfileConfig, load_section, read_params, stage_parser
 
@@ -28,7 +29,8 @@ def main(argv: list[str] | None = None) -> None:
             (tmp / "NOT_USED.txt").write_text(f"data={data.name}: the pipeline reads {data.root}\n")
         print(f"data={data.name}: no synthetic data generated")
         return
-    summary = synthesize(out, data.synth, workers=profile.workers, progress=True)
+    synth = load_section(params, "data.synth", SynthConfig)
+    summary = synthesize(out, synth, workers=profile.workers, progress=True)
     for split, n in summary["frames"].items():  # one line per split
         levels = summary["difficulty_by_split"].get(split, {})
         print(summary_line("synthesize", split, frames=n, **{f"{c} easy/moderate/hard": "/".join(map(str, d.values()))

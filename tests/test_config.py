@@ -11,6 +11,7 @@ import yaml
 
 from pipeline.clouds.build import CloudsConfig
 from pipeline.detector.config import DetectorConfig, DetectorNetConfig, DetectorTrainConfig
+from pipeline.synth.config import SynthConfig
 from stages.compose_params import compose
 from stages.config import DataConfig, ParamsError, PathsConfig, ProfileConfig, load_section
 
@@ -45,6 +46,7 @@ def test_every_group_option_composes_and_loads(group: str, option: str) -> None:
     load_section(params, "detector", DetectorConfig)
     load_section(params, "clouds", CloudsConfig)
     data = load_section(params, "data", DataConfig)
+    load_section(params, "data.synth", SynthConfig)  # its own loader (stages/config.py: DataConfig.synth)
     assert data.root != "???"
     if group == "data":
         assert data.name == option

@@ -32,6 +32,7 @@ from pipeline.detector.config import (
 )
 from pipeline.shards import FanoutConfig
 from pipeline.stereo.config import StereoConfig, StereoTrainConfig
+from pipeline.synth.config import SynthConfig
 from stages.compose_params import compose
 from stages.config import (
     DataConfig,
@@ -52,11 +53,12 @@ ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 
 # The schema of each params section (dotted key). A section typed as a plain mapping in its parent's
-# schema (profile.detector and profile.stereo in ProfileConfig) has its own entry; a mapping type elsewhere
-# (class_groups, masks.class_map) is a leaf whose keys are data, not knobs.
+# schema (profile.detector and profile.stereo in ProfileConfig, data.synth in DataConfig) has its own
+# entry; a mapping type elsewhere (class_groups, masks.class_map) is a leaf whose keys are data, not knobs.
 SCHEMAS: dict[str, Any] = {
     "seed": int,
     "data": DataConfig,
+    "data.synth": SynthConfig,
     "profile": ProfileConfig,
     "profile.detector": DetectorTrainConfig,
     "profile.stereo": StereoTrainConfig,
