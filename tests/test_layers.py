@@ -52,3 +52,13 @@ def test_the_check_sees_a_stage_import(tmp_path: Path) -> None:
     bench.write_text("from stages.train_stereo import main\nfrom stages.config import read_params\n")
     found = _outside_params_layer(_stage_imports(bench, "benchmarks.bench_x"))
     assert found == {"stages.train_stereo", "stages.train_stereo.main"}
+
+
+def test_the_params_layer_imports_no_library_domain() -> None:
+    """Every stage imports ``stages.config``, so each module it imports is a code dependency of every stage:
+    an edit there would re-run the whole graph. It imports the class-group lookup only; a domain's schema
+    (``data.synth``'s SynthConfig, the detector's, the stereo network's) is loaded by the stages that read it."""
+    from tests.stage_deps import import_closure
+
+    assert import_closure("stages.config") == {"stages/__init__.py", "stages/config.py", "pipeline/__init__.py",
+                                               "pipeline/classes.py"}  # fmt: skip
