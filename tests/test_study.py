@@ -35,8 +35,8 @@ def test_ped_cyc_is_the_group_alone_on_data_with_more_pedestrians_and_cyclists()
                        *(f"data.synth.{c}_{m}" for c in ("pedestrians", "cyclists") for m in ("min", "max"))}  # fmt: skip
     # the group's detector samples its points from the foreground first (the car default does not)
     assert study["detector"]["foreground_share"] == 0.5 and default["detector"]["foreground_share"] == 0.0
-    # and trains its RCNN twice as long as the car's at cpu_small (conf/study_profile/ped_cyc_cpu_small.yaml)
-    assert study["profile"]["detector"]["rcnn"]["epochs"] == 2 * default["profile"]["detector"]["rcnn"]["epochs"]
+    # and trains its RCNN 44 epochs against the car's 28 at cpu_small (conf/study_profile/ped_cyc_cpu_small.yaml)
+    assert (study["profile"]["detector"]["rcnn"]["epochs"], default["profile"]["detector"]["rcnn"]["epochs"]) == (44, 28)
     reached = stages_reached(default, study)  # by params (ingest and the others follow synthesize by their deps)
     assert {"synthesize", "train_stereo@ped_cyc", "train_detector@ped_cyc", "evaluate"} <= reached
     lidar = _params("study=ped_cyc", "clouds=lidar")  # a row of Table III's decomposition composes

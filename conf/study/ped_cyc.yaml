@@ -7,7 +7,7 @@
 # On KITTI (data=kitti) the synth keys are unused and only the class group and the input sampling change.
 # The group's detector samples up to half of its input points from the foreground first: pedestrians at
 # 20-40 m keep their few points (on the LiDAR bound, Pedestrian AP3D@0.5 34.3 -> 45.8, Cyclist 74.2 -> 84.0;
-# docs/experiments/pedestrians-cyclists.md). At profile=cpu_small its RCNN also trains twice the car's epochs
+# docs/experiments/pedestrians-cyclists.md). At profile=cpu_small its RCNN also trains 44 epochs (the car's 28)
 # (conf/study_profile/ped_cyc_cpu_small.yaml; profile=paper keeps its schedule).
 profile:
   stereo_groups: [ped_cyc]
