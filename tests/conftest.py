@@ -3,9 +3,16 @@ the order the work starts in under ``--dist loadgroup``: the longest xdist group
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from pipeline.kitti.calib import Calibration, parse_calib
+
+# `pytest -n 2` gives each xdist worker one of the machine's cores: torch in the workers and in every process a
+# test starts (stages under `dvc repro`, torchrun ranks) runs one thread, so the two workers' thread pools
+# never contend for the cores (OpenMP's idle threads spin). Set before any test module imports torch.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 # KITTI object training/calib/000000.txt (published values).
 KITTI_CALIB_000000 = """\

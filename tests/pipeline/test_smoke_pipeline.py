@@ -245,9 +245,10 @@ def test_masks_override_reruns_only_the_stages_from_the_masks_on(project: Path) 
     before = {"synthesize", "ingest", "depth_gt", "mask_gt", "train_stereo@car", "train_seg", "segment@learned"}
     try:  # from the defaults (the fixture: whatever stereo model an earlier test left)
         for source, producer in (("labels", set()), ("external", {"masks_external@external"})):
-            overrides = [arg for o in [*TINY, f"masks={source}"] for arg in ("-S", o)]
+            # composed into params.yaml as `dvc exp run -S` does (that path is the stereo override's test), then
             # up to export_clouds (the clouds and their export): every stage before the masks is upstream of it
-            out = _run(["dvc", "exp", "run", *overrides, "export_clouds"], project)
+            params.write_text(compose([*TINY, f"masks={source}"], conf_dir=ROOT / "conf"))
+            out = _run(["dvc", "repro", "export_clouds"], project)
             ran = set(re.findall(r"Running stage '([^']+)'", out))
             assert producer | {"infer_stereo", "clouds", "export_clouds"} <= ran, out
             assert not ran & before, out
@@ -299,7 +300,8 @@ def test_shard_stages_run_side_by_side_and_merge_to_the_same_outputs(project: Pa
 def test_a_training_run_seen_before_is_restored_from_the_run_cache(project: Path) -> None:
     """No training output is ``persist``, so DVC keeps a run-cache entry for every training stage: back at
     params an earlier run had, the stage restores that run's model and logs instead of training again (a
-    queue of ablation rows or seeds trains each distinct network once)."""
+    queue of ablation rows or seeds trains each distinct network once: `dvc exp run` reproduces through the
+    same run cache as `dvc repro`, which this test calls)."""
     params = project / "params.yaml"
     original = params.read_text()
     training = {"train_stereo@car", "train_seg", "train_detector@car"}
@@ -308,11 +310,12 @@ def test_a_training_run_seen_before_is_restored_from_the_run_cache(project: Path
         before = {m: (project / m).read_bytes() for m in models}  # the defaults, seed 0 (the fixture)
         # the training stages alone (--single-item) at seed 1, each on the inputs the defaults' run left; the
         # stages between and after them keep the defaults' outputs
-        out = _run(["dvc", "exp", "run", *[arg for o in [*TINY, "seed=1"] for arg in ("-S", o)], "--single-item",
-                    *sorted(training)], project)  # fmt: skip
+        params.write_text(compose([*TINY, "seed=1"], conf_dir=ROOT / "conf"))
+        out = _run(["dvc", "repro", "--single-item", *sorted(training)], project)
         assert training <= set(re.findall(r"Running stage '([^']+)'", out)), out
         assert any((project / m).read_bytes() != before[m] for m in models)
-        out = _run(["dvc", "exp", "run", *[arg for o in TINY for arg in ("-S", o)]], project)
+        params.write_text(original)
+        out = _run(["dvc", "repro"], project)
         ran = set(re.findall(r"Running stage '([^']+)'", out))
         restored = set(re.findall(r"Stage '([^']+)' is cached - skipping run", out))
         assert not ran & training and training <= restored, out
