@@ -29,8 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.detector.config import DetectorConfig, DetectorTrainConfig
-from pipeline.detector.model import load_detector
-from pipeline.detector.run import check_model, detect_store, merge_detections, summarize_records
+from pipeline.detector.merge import merge_detections, summarize_records
 from pipeline.jsonio import write_json
 from pipeline.shards import FanoutConfig, shard_dir, shard_frames
 from pipeline.store import CLOUDS, StoreReader, staged_dir
@@ -50,6 +49,10 @@ def detect_shard(group: str, params: dict[str, Any], shard: int) -> dict[str, An
     (:func:`pipeline.detector.run.detect_store`'s records) to :func:`pipeline.shards.shard_dir`; returns
     the records.
     """
+    # the network (torch), imported here: the merge stage reads stores only
+    from pipeline.detector.model import load_detector
+    from pipeline.detector.run import check_model, detect_store
+
     paths = load_section(params, "paths", PathsConfig)
     det = load_section(params, "detector", DetectorConfig)
     fanout = load_section(params, "fanout", FanoutConfig)

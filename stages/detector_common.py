@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
-
 from pipeline.detector.config import DetectorTrainConfig
 
 
@@ -14,5 +12,8 @@ def clouds_path(clouds_dir: str, group: str) -> Path:
 
 
 def set_threads(prof: DetectorTrainConfig) -> None:
+    """torch's threads in this process: ``profile.detector.threads`` (0 leaves torch's default)."""
+    import torch  # here, not at the top: the detect merge imports this module and needs no torch
+
     if prof.threads > 0:
         torch.set_num_threads(prof.threads)

@@ -32,13 +32,7 @@ from pipeline.jsonio import write_json
 from pipeline.progress import summary_line
 from pipeline.shards import FanoutConfig
 from pipeline.stereo.config import StereoTrainConfig
-from pipeline.stereo.run import (
-    eval_settings,
-    infer_shard,
-    inference_splits,
-    merge_and_score,
-    rounded,
-)
+from pipeline.stereo.score import eval_settings, inference_splits, merge_and_score, rounded
 from pipeline.store import FRAMES, StoreReader
 from stages.config import (
     MasksConfig,
@@ -55,6 +49,8 @@ from stages.fanout import add_fanout_arguments, run_fanout
 
 def run_shard(params: dict[str, Any], shard: int) -> None:
     """Stage infer_stereo_shard@``shard``: every group's network on the shard's frames of every split."""
+    from pipeline.stereo.run import infer_shard  # the network (torch): the merge stage reads stores only
+
     paths = load_section(params, "paths", PathsConfig)
     profile = load_section(params, "profile", ProfileConfig)
     masks = load_section(params, "masks", MasksConfig)

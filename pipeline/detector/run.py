@@ -1,5 +1,5 @@
 """Detection over stores: the trained PointRCNN on every frame of some splits of a clouds store (or one
-shard of them), and the merge of the shards.
+shard of them); the merge of the shards is :mod:`pipeline.detector.merge`.
 
 :func:`detect_store` writes, into a folder the caller stages (:func:`pipeline.store.staged_dir`),
 ``detections.zarr`` (DETECTIONS schema: boxes (K, 7) camera frame h, w, l, x, y, z, ry in metres and
@@ -7,8 +7,8 @@ radians, 2D boxes (K, 4) left-image pixels, alpha, score, class, and the seconds
 KITTI result files ``txt/<split>/<id>.txt`` (16 fields with the score; an empty file for a frame
 without detections), and returns per-split *records*: frame and detection counts, the seconds per
 frame, and the best 3D IoU of every GT box by the RPN's proposals and by the detections. The records
-of several shards, in shard order, summarise (:func:`summarize_records`) to the numbers of one run over
-every frame.
+of several shards, in shard order, summarise (:func:`pipeline.detector.merge.summarize_records`) to the
+numbers of one run over every frame.
 
 Input sampling is seeded per frame (``seed``, :data:`STREAM_DETECT`, the frame's index in its split),
 so detection is deterministic and does not depend on the shards. A frame whose cloud has no point in
@@ -19,7 +19,6 @@ is dropped and counted: KITTI result files need a 2D box inside the image.
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -34,13 +33,11 @@ from pipeline.detector.model import PointRCNN, detect_batch
 from pipeline.geometry.boxes import alpha_from_ry, image_boxes, inside_image
 from pipeline.geometry.calibration import Calibration
 from pipeline.kitti.labels import Labels, write_labels
-from pipeline.shards import merge_stores
-from pipeline.store import CLOUDS, DETECTIONS, FRAMES, StoreReader, StoreWriter
+from pipeline.store import DETECTIONS, FRAMES, StoreReader, StoreWriter
 from pipeline.train.seeding import derive_seed
 
 STREAM_DETECT = 11  # the seed stream of the detector's input sampling (pipeline.train.seeding)
 
-COUNTS = ("frames", "detections", "empty_cloud_frames", "dropped_outside_image")
 
 
 def check_model(model: PointRCNN, meta: dict[str, Any], path: str | Path, classes: tuple[str, ...],
@@ -140,39 +137,3 @@ def _write_frame(writer: Any, j: int, r: dict[str, np.ndarray], fsplit: Any, i: 
                     location=boxes[:, 3:6], rotation_y=boxes[:, 6], score=r["score"])  # fmt: skip
     write_labels(txt, labels)
     return len(bbox), int((~seen).sum())
-
-
-def summarize_records(parts: list[dict[str, Any]]) -> dict[str, Any]:
-    """The ``summary`` of the merged detections from the shards' records (in shard order): counts
-    summed, seconds averaged over every frame, recall over every GT box."""
-    summary: dict[str, Any] = {}
-    for split in parts[0]:
-        recs = [p[split] for p in parts]
-        seconds = [x for r in recs for x in r["seconds"]]
-        recall = {"proposals": RecallCounter(), "detections": RecallCounter()}
-        for r in recs:
-            for k, counter in recall.items():
-                counter.extend(r["best_iou"][k])
-        has_labels = all(r["has_labels"] for r in recs)
-        summary[split] = {**{k: int(sum(r[k] for r in recs)) for k in COUNTS},
-                          **({"recall": {k: v.result() for k, v in recall.items()}} if has_labels else {}),
-                          "seconds_per_frame": float(np.mean(seconds)) if seconds else 0.0}  # fmt: skip
-    return summary
-
-
-def merge_detections(parts: list[Path], out_store: str | Path, out_txt: str | Path, clouds: str | Path,
-                     summary: dict[str, Any]) -> None:  # fmt: skip
-    """Merge the shard folders ``parts`` (in shard order, each written by :func:`detect_store`): their
-    result files into ``out_txt``/<split>/ (a folder the caller stages) and their stores into
-    ``out_store`` with the merged ``summary`` attribute; every split of ``summary`` must hold exactly the
-    frames of that split of the clouds store."""
-    out_txt = Path(out_txt)
-    for split in summary:
-        (out_txt / split).mkdir(parents=True, exist_ok=True)
-        for p in parts:
-            for f in sorted((p / "txt" / split).glob("*.txt")):
-                shutil.copyfile(f, out_txt / split / f.name)
-    split_ids = StoreReader(clouds, CLOUDS).split_ids
-    merge_stores([p / "detections.zarr" for p in parts], out_store, DETECTIONS, producer="detect",
-                 expected={s: split_ids[s] for s in summary}, drop_attrs=("summary",),
-                 attrs={"summary": summary})  # fmt: skip

@@ -2,15 +2,20 @@
 structure and loss, the paper's method switches) and section ``profile.stereo`` (:class:`StereoTrainConfig`:
 its size and schedule). The values live in ``conf/stereo/`` and ``conf/profile/``; nothing here has a
 default. The stage loads both and asks them for the network, the loss and the schedule.
+
+The schema itself imports no torch (the factories import the network, loss and training modules when
+called), so a stage that only reads a value of it, such as the stereo merge, does not load torch.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from pipeline.stereo.model import StereoNetConfig
-from pipeline.stereo.training import LossFn, make_loss
-from pipeline.train import TrainSchedule
+if TYPE_CHECKING:
+    from pipeline.stereo.model import StereoNetConfig
+    from pipeline.stereo.training import LossFn
+    from pipeline.train import TrainSchedule
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,8 @@ class StereoTrainConfig:
 
     def schedule(self, seed: int) -> TrainSchedule:
         """The whole run's schedule; each phase takes its share of the epochs."""
+        from pipeline.train import TrainSchedule
+
         return TrainSchedule(
             epochs=self.epochs, batch_size=self.batch_size, lr=self.lr, milestones=tuple(self.milestones),
             gamma=self.gamma, checkpoint_every=self.checkpoint_every, log_every=self.log_every,
@@ -92,6 +99,8 @@ class StereoConfig:
         """The network: structure from this section, size from ``profile.stereo``: its ``first_level`` and
         ``levels`` pick the decoded levels of ``model.corr_range``, e.g. 5 of the published 6 for a
         stride-4 output at half the training cost."""
+        from pipeline.stereo.model import StereoNetConfig
+
         return StereoNetConfig(
             width=train.width, split=self.model.split, corr_range=tuple(self.model.corr_range[train.decoded_levels()]),
             tree_levels=tuple(train.tree_levels), decoder_channels=train.decoder_channels,
@@ -101,6 +110,8 @@ class StereoConfig:
 
     def loss_function(self, train: StereoTrainConfig) -> LossFn:
         """The training loss, with the level weights of the decoded levels."""
+        from pipeline.stereo.training import make_loss
+
         loss = self.loss
         return make_loss(level_weights=loss.level_weights[train.decoded_levels()], lambda_fg=loss.lambda_fg,
                          alpha=loss.alpha, pc_beta=loss.pc_beta, decomposition=loss.decomposition,

@@ -14,8 +14,8 @@ import yaml
 
 import pipeline.stereo.run as stereo_run
 import stages.infer_stereo as infer_stage
-from pipeline.stereo import HD3Stereo
 from pipeline.stereo.config import StereoConfig, StereoTrainConfig
+from pipeline.stereo.model import HD3Stereo
 from pipeline.stereo.persist import save_stereo_model
 from pipeline.train import seed_everything
 from stages import depth_gt, ingest, mask_gt, synthesize

@@ -13,9 +13,9 @@ import pytest
 import torch
 import yaml
 
-from pipeline.stereo import HD3Stereo
 from pipeline.stereo.config import StereoConfig, StereoTrainConfig
 from pipeline.stereo.images import normalize_images
+from pipeline.stereo.model import HD3Stereo
 from pipeline.stereo.training import EpochReporter, make_loss
 from pipeline.train import TrainSchedule, fit, seed_everything
 from pipeline.train.loop import StepInfo
