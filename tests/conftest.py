@@ -27,12 +27,12 @@ Tr_imu_to_velo: 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.086
 
 
 # The xdist groups (one work unit each under --dist loadgroup) that start first, in this order: the smoke run's
-# build and checks on one worker; on the other, the kill, fan-out and detector-stage tests and the static checks
-# (about as long as the build: on a fresh clone numba compiles every kernel in it and mypy has no cache) and
-# then the smoke run's second half, which needs the build; then the other module fixtures. Every other test
-# follows, in collection order.
-FIRST = ("numba-synth", "numba-other", "smoke", "kill", "fanout", "detector_stages", "static", "smoke-overrides",
-         "stereo_stages", "submission")
+# build and checks on one worker; on the other, the kill, fan-out, detector-stage and stereo-stage tests and the
+# static checks (together a little longer than the build: on a fresh clone numba compiles every kernel in it and
+# mypy has no cache) and then the smoke run's second half, which needs the build; then the other module fixtures.
+# Every other test follows, in collection order.
+FIRST = ("numba-synth", "numba-other", "smoke", "kill", "fanout", "detector_stages", "static", "stereo_stages",
+         "smoke-overrides", "submission")
 # Pure-function modules that compile numba kernels in process, into this checkout's cache (.cache/numba), first:
 # every test project copies that cache when it is made (tests/shared.py: seed_numba_cache), so on a fresh clone
 # the projects made after them load the kernels instead of each compiling them again (the renderer's alone ~11 s).
