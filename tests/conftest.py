@@ -10,9 +10,10 @@ import pytest
 from pipeline.kitti.calib import Calibration, parse_calib
 
 # `pytest -n 2` gives each xdist worker one of the machine's cores: torch in the workers and in every process a
-# test starts (stages under `dvc repro`, torchrun ranks) runs one thread, so the two workers' thread pools
-# never contend for the cores (OpenMP's idle threads spin). Set before any test module imports torch.
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+# test starts (stages under `dvc repro`, torchrun ranks, killed and resumed runs) runs one thread, so the two
+# workers' thread pools never contend for the cores (OpenMP's idle threads spin), and the tiny test networks
+# (per-op overhead) run as fast as they can. The one place the tests set it; before any test imports torch.
+os.environ["OMP_NUM_THREADS"] = "1"
 
 # KITTI object training/calib/000000.txt (published values).
 KITTI_CALIB_000000 = """\

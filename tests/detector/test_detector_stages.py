@@ -178,7 +178,6 @@ def test_a_checkpoint_of_another_model_is_refused(workdir: Path, tmp_path: Path)
 
 @pytest.mark.slow
 def test_training_killed_after_the_rpn_resumes_to_the_same_model(workdir: Path, tmp_path: Path) -> None:
-    import os
     import signal
     import subprocess
     import sys
@@ -193,14 +192,13 @@ def test_training_killed_after_the_rpn_resumes_to_the_same_model(workdir: Path, 
         file = tmp_path / f"{name}.yaml"
         file.write_text(yaml.safe_dump(params))
         cmd = [sys.executable, "-m", "stages.train_detector", "--group", "car", "--params", str(file)]
-        env = {**os.environ, "OMP_NUM_THREADS": "1"}
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if kill_when is not None:
             while proc.poll() is None and not kill_when.exists():
                 time.sleep(0.05)
             proc.send_signal(signal.SIGKILL)
             proc.wait()
-            proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         _, err = proc.communicate(timeout=600)
         assert proc.returncode == 0, err.decode()[-3000:]
         return tmp_path / name / "car.pt"
@@ -220,7 +218,6 @@ def test_training_under_torchrun_with_two_gloo_processes(trained: Path, tmp_path
     """profile.detector.nproc=2: both phases train under DDP (the RCNN beside a frozen RPN) in one
     process group, rank 0 writes a model with the single process's step counts, and detect runs on
     it. (With a group per phase, the second init_process_group left a rank waiting now and then.)"""
-    import os
     import subprocess
     import sys
 
@@ -233,7 +230,7 @@ def test_training_under_torchrun_with_two_gloo_processes(trained: Path, tmp_path
     file = tmp_path / "params.yaml"
     file.write_text(yaml.safe_dump(params))
     cmd = [sys.executable, "-m", "stages.train_detector", "--group", "car", "--params", str(file)]
-    proc = subprocess.run(cmd, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True, timeout=600)
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, timeout=600)
     assert proc.returncode == 0, proc.stderr.decode()[-3000:]
     _, meta = load_detector(tmp_path / "models" / "car.pt")
     _, single = load_detector(trained / "models" / "car.pt")

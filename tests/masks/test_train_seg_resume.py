@@ -8,7 +8,6 @@ checkpoint; the rerun resumes at step 1 and redoes step 2. The reference runs th
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -79,9 +78,7 @@ def _train(params: dict[str, Any], run: Path, patch: str = "") -> tuple[int, str
     run.mkdir(exist_ok=True)
     file.write_text(yaml.safe_dump(params))
     script = textwrap.dedent(patch) + f"\nimport stages.train_seg\nstages.train_seg.main(['--params', {str(file)!r}])\n"
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=600)  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=600)
     return proc.returncode, proc.stdout + proc.stderr
 
 

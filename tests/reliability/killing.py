@@ -48,7 +48,6 @@ def _server() -> ForkServerContext:
 def _slowed_stage(module: str, argv: list[str], hook: str, after: int, pause: float, report: Connection,
                   errors: str) -> None:  # fmt: skip
     """The child: ``module.main(argv)`` with ``hook`` slowed down, ``MARK`` sent after its ``after``-th call."""
-    os.environ["OMP_NUM_THREADS"] = "1"
     os.chdir(ROOT)
     with open(os.devnull, "w") as null, open(errors, "w") as err:
         os.dup2(null.fileno(), 1)
