@@ -6,7 +6,11 @@ measure code no library test covers."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 from tests.stage_deps import ROOT, _imported_names
 
@@ -62,3 +66,17 @@ def test_the_params_layer_imports_no_library_domain() -> None:
 
     assert import_closure("stages.config") == {"stages/__init__.py", "stages/config.py", "pipeline/__init__.py",
                                                "pipeline/classes.py"}  # fmt: skip
+
+
+@pytest.mark.integration  # a fresh interpreter: the test process has torch loaded already
+def test_the_merge_stages_load_no_torch() -> None:
+    """The merges of infer_stereo and detect read stores only: their stage modules, and the stereo params
+    schema they read, import no torch (it costs every merge run 2-3 s); the shard stages import the network
+    inside their functions. The same check sees torch where a module does load it."""
+    probe = "import importlib, sys\nfor m in sys.argv[1:]: importlib.import_module(m)\nprint('torch' in sys.modules)"
+    for modules, loaded in ((["stages.infer_stereo", "stages.detect", "pipeline.stereo.config"], "False"),
+                            (["pipeline.stereo.run"], "True")):  # fmt: skip
+        proc = subprocess.run([sys.executable, "-c", probe, *modules], cwd=ROOT, capture_output=True, text=True,
+                              timeout=120)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert proc.stdout.strip() == loaded, modules
