@@ -22,6 +22,7 @@ import ast
 import json
 import re
 import sys
+from functools import cache
 from pathlib import Path
 
 import yaml
@@ -42,10 +43,14 @@ def module_file(name: str, root: Path = ROOT) -> Path | None:
 
 def _imported_names(path: Path, module: str) -> set[str]:
     """Dotted names of every module ``path`` (module ``module``) imports, anywhere in its body."""
-    is_package = path.name == "__init__.py"
+    return set(_names_in_source(path.read_text(), str(path), module, path.name == "__init__.py"))
+
+
+@cache  # keyed by the source text: a file edited (or a test's own tree) is parsed afresh
+def _names_in_source(text: str, filename: str, module: str, is_package: bool) -> frozenset[str]:
     package = module if is_package else module.rpartition(".")[0]
     names: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+    for node in ast.walk(ast.parse(text, filename=filename)):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -57,7 +62,7 @@ def _imported_names(path: Path, module: str) -> set[str]:
                 target = node.module or ""
             names.add(target)
             names.update(f"{target}.{alias.name}" for alias in node.names)  # `from pkg import submodule`
-    return names
+    return frozenset(names)
 
 
 def import_closure(module: str, root: Path = ROOT) -> set[str]:

@@ -49,6 +49,8 @@ from stages.depth_gt import DepthGtConfig
 from stages.report import ReportConfig
 from stages.submission import SubmissionConfig
 
+# one xdist worker composes every option of conf/ (cached in process) once, for every test here
+pytestmark = pytest.mark.xdist_group("params_schema")
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 

@@ -22,6 +22,8 @@ import torch
 
 from pipeline.train import select_device
 
+# one xdist worker builds the report (a module fixture) once, and runs every test that reads it
+pytestmark = pytest.mark.xdist_group("device_check")
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "benchmarks" / "device_check.py"
 ROWS = [
