@@ -80,3 +80,32 @@ def test_the_merge_stages_load_no_torch() -> None:
                               timeout=120)  # fmt: skip
         assert proc.returncode == 0, proc.stderr[-2000:]
         assert proc.stdout.strip() == loaded, modules
+
+
+@pytest.mark.integration  # a fresh interpreter: the test process has torch._dynamo loaded already
+def test_a_training_run_loads_no_torch_compiler() -> None:
+    """fit's optimizer and LR schedules (pipeline/train/optim.py, PointRCNN's one-cycle AdamW) are not
+    torch.optim's, whose optimizers import torch._dynamo when built (1.3-2.6 s per training process). The
+    same probe sees it loaded once a torch.optim optimizer is built."""
+    probe = """
+import sys, tempfile, torch
+from pipeline.detector.schedule import one_cycle_factory
+from pipeline.train import TrainSchedule, fit
+data = [(torch.randn(3), torch.randn(1)) for _ in range(4)]
+net = torch.nn.Linear(3, 1)
+def loss(model, batch):
+    x, y = batch
+    return {"total": ((model(x) - y) ** 2).mean()}
+with tempfile.TemporaryDirectory() as ck:
+    fit(net, data, loss, TrainSchedule(epochs=2, batch_size=2, lr=1e-2, milestones=(1,)), ck)
+    fit(net, data, loss, TrainSchedule(epochs=1, batch_size=2, lr=1e-2), ck + "/oc", resume=False,
+        optimizer_factory=one_cycle_factory(2, 10.0, 0.4, (0.95, 0.85), 0.001))
+if sys.argv[1:] == ["torch.optim"]:
+    torch.optim.SGD(net.parameters(), lr=0.1)
+print("torch._dynamo" in sys.modules)
+"""
+    for args, loaded in (([], "False"), (["torch.optim"], "True")):
+        proc = subprocess.run([sys.executable, "-c", probe, *args], cwd=ROOT, capture_output=True, text=True,
+                              timeout=120)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert proc.stdout.strip().splitlines()[-1] == loaded, args

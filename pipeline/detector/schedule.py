@@ -14,6 +14,8 @@ from typing import Any
 
 import torch
 
+from pipeline.train.optim import Adam, Optimizer
+
 
 def _cos(start: float, end: float, pct: float) -> float:
     return end + (start - end) / 2 * (math.cos(math.pi * pct) + 1)
@@ -32,13 +34,14 @@ def one_cycle(step: int, total: int, lr_max: float, div_factor: float, pct_start
     return _cos(lr_max, low / 1e4, pct), _cos(moms[1], moms[0], pct)
 
 
-class OneCycleAdamW(torch.optim.AdamW):
+class OneCycleAdamW(Adam):
     """AdamW whose LR and beta1 follow :func:`one_cycle` over ``total_steps`` steps."""
 
     def __init__(self, params: Any, lr: float, total_steps: int, div_factor: float = 10.0,
                  pct_start: float = 0.4, moms: tuple[float, float] = (0.95, 0.85),
                  weight_decay: float = 0.001) -> None:  # fmt: skip
-        super().__init__(params, lr=lr / div_factor, betas=(moms[0], 0.99), weight_decay=weight_decay)
+        super().__init__(params, lr=lr / div_factor, betas=(moms[0], 0.99), weight_decay=weight_decay,
+                         decoupled_weight_decay=True)
         for g in self.param_groups:
             g.update(oc_step=0, oc_total=int(total_steps), oc_lr_max=float(lr), oc_div=float(div_factor),
                      oc_pct=float(pct_start), oc_moms=list(moms))  # fmt: skip
@@ -50,21 +53,19 @@ class OneCycleAdamW(torch.optim.AdamW):
         g["lr"] = lr
         g["betas"] = (mom, g["betas"][1])
 
-    @torch.no_grad()
-    def step(self, closure: Callable[[], float] | None = None) -> Any:
+    def step(self) -> None:
         for g in self.param_groups:
             self._apply(g)
-        loss = super().step(closure)
+        super().step()
         for g in self.param_groups:
             g["oc_step"] += 1
-        return loss
 
 
 def one_cycle_factory(total_steps: int, div_factor: float, pct_start: float, moms: tuple[float, float],
-                      weight_decay: float) -> Callable[[list[torch.nn.Parameter], float], torch.optim.Optimizer]:  # fmt: skip
+                      weight_decay: float) -> Callable[[list[torch.nn.Parameter], float], Optimizer]:  # fmt: skip
     """An ``optimizer_factory`` for :func:`pipeline.train.fit`."""
 
-    def make(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Optimizer:
+    def make(params: list[torch.nn.Parameter], lr: float) -> Optimizer:
         return OneCycleAdamW(params, lr, total_steps, div_factor, pct_start, moms, weight_decay)
 
     return make

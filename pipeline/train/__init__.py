@@ -35,7 +35,8 @@ Loop (:mod:`pipeline.train.loop`)
     - ``loss_fn(model, batch) -> {"total": tensor, other: tensor | float, ...}``
     - ``val_fn(model, epoch) -> {name: float}`` (rank 0, eval mode, no grad)
     - ``augment(sample, rng: numpy.random.Generator) -> sample`` (keyed per epoch and sample)
-    - ``optimizer_factory(params, lr) -> Optimizer`` (default Adam); LR: ``MultiStepLR`` per epoch
+    - ``optimizer_factory(params, lr) -> Optimizer`` (default Adam); LR: milestones per epoch
+      (or a per-step factor); both in :mod:`pipeline.train.optim`, torch's arithmetic without ``torch.optim``
     - ``on_step(StepInfo(step, epoch, position, losses, lr))`` after each step
     - ``run_key``: JSON-compatible dict (e.g. the stage's model and data params) that a checkpoint
       must match to be resumed, besides the schedule's trajectory settings and the dataset length;
@@ -68,6 +69,12 @@ Distributed (:mod:`pipeline.train.distributed`)
     joins the process group (gloo on CPU, NCCL on CUDA), wraps the model in
     ``DistributedDataParallel``, and only rank 0 writes checkpoints and logs. BatchNorm statistics
     stay per rank (no SyncBatchNorm).
+
+Optimizer and LR schedules (:mod:`pipeline.train.optim`)
+    ``Adam(params, lr, betas, eps, weight_decay, decoupled_weight_decay=False)``, ``adamw(...)``,
+    ``MultiStepSchedule(optimizer, milestones, gamma)``, ``LambdaSchedule(optimizer, factor)``: bitwise
+    torch's Adam / AdamW (CPU), ``MultiStepLR`` and ``LambdaLR``, with their state-dict layouts, but no
+    import of ``torch._dynamo`` (which ``torch.optim``'s optimizers load when built: 1.3-2.6 s per process).
 
 Logging (:mod:`pipeline.train.live`)
     ``MetricLogger(directory)``: dvclive files only (``metrics.json``, ``plots/metrics/**.tsv``);

@@ -2,8 +2,8 @@
 
 One loop for every network of the pipeline (stereo, segmentation, detector): the caller supplies the
 model, a map-style dataset, and a loss function returning named scalar losses with a ``"total"``.
-Adam (or any optimizer from ``optimizer_factory``) with a step-wise LR decay at epoch milestones
-(``MultiStepLR``, stepped after each epoch), optional gradient-norm clipping, DDP when started under
+Adam (:mod:`pipeline.train.optim`, or any optimizer from ``optimizer_factory``) with a step-wise LR decay at
+epoch milestones (like ``MultiStepLR``, stepped after each epoch), optional gradient-norm clipping, DDP when started under
 ``torchrun``, a checkpoint every ``checkpoint_every`` steps and at every epoch end, dvclive logs.
 
 Reproducibility: the data order, each sample's augmentation, the global RNGs of each step (Python,
@@ -47,12 +47,13 @@ from pipeline.train.data import Augment, EpochBatchSampler, KeyedDataset, batche
 from pipeline.train.distributed import DistContext, all_reduce_mean, broadcast_from_main, distributed_context
 from pipeline.train.errors import CheckpointError
 from pipeline.train.live import MetricLogger
+from pipeline.train.optim import Adam, LambdaSchedule, MultiStepSchedule, Optimizer, Schedule
 from pipeline.train.seeding import STREAM_STEP, STREAM_VAL, derive_seed, deterministic_mode, seed_everything
 
 LossFn = Callable[[nn.Module, Any], Mapping[str, torch.Tensor | float]]
 Report = str | Callable[..., EpochLog] | None  # fit's epoch lines: a label, a factory, or None (silent)
 ValFn = Callable[[nn.Module, int], Mapping[str, float]]
-OptimizerFactory = Callable[[list[nn.Parameter], float], torch.optim.Optimizer]
+OptimizerFactory = Callable[[list[nn.Parameter], float], Optimizer]
 CHECKPOINT_NAME = "last.pt"
 _END = object()  # end of an epoch's batches
 LR_SCHEDULES = ("step", "cosine")
@@ -189,8 +190,8 @@ class _Run:
 
     model: nn.Module
     wrapped: nn.Module
-    optimizer: torch.optim.Optimizer
-    scheduler: torch.optim.lr_scheduler.LRScheduler
+    optimizer: Optimizer
+    scheduler: Schedule
     schedule: TrainSchedule
     ctx: DistContext
     settings: dict[str, Any]
@@ -222,8 +223,8 @@ def trainable(params: Iterable[nn.Parameter]) -> list[nn.Parameter]:
     return [q for q in params if q.requires_grad]
 
 
-def _adam(params: list[nn.Parameter], lr: float) -> torch.optim.Optimizer:
-    return torch.optim.Adam(params, lr=lr)
+def _adam(params: list[nn.Parameter], lr: float) -> Optimizer:
+    return Adam(params, lr=lr)
 
 
 def _save(run: _Run) -> None:
@@ -448,12 +449,12 @@ def fit(
     ):
         model.to(ctx.device)
         optimizer = (optimizer_factory or _adam)(trainable(model.parameters()), schedule.lr)
-        scheduler: torch.optim.lr_scheduler.LRScheduler
+        scheduler: Schedule
         if schedule.per_step_lr:
             per_epoch = batches_per_epoch(len(data), schedule.batch_size, schedule.drop_last)
-            scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda k: schedule.lr_factor(k, per_epoch))
+            scheduler = LambdaSchedule(optimizer, lambda k: schedule.lr_factor(k, per_epoch))
         else:
-            scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(schedule.milestones), schedule.gamma)
+            scheduler = MultiStepSchedule(optimizer, list(schedule.milestones), schedule.gamma)
         settings = {**schedule.trajectory_settings(), "num_samples": len(data), "run_key": key}
         path = Path(checkpoint_dir) / CHECKPOINT_NAME
         main_logger = logger if ctx.is_main else None
