@@ -2,9 +2,10 @@
 
 One loop for every network of the pipeline (stereo, segmentation, detector): the caller supplies the
 model, a map-style dataset, and a loss function returning named scalar losses with a ``"total"``.
-Adam (:mod:`pipeline.train.optim`, or any optimizer from ``optimizer_factory``) with a step-wise LR decay at
-epoch milestones (like ``MultiStepLR``, stepped after each epoch), optional gradient-norm clipping, DDP when started under
-``torchrun``, a checkpoint every ``checkpoint_every`` steps and at every epoch end, dvclive logs.
+Adam (:mod:`pipeline.train.optim`, or any optimizer from ``optimizer_factory``) with a step-wise LR
+decay at epoch milestones (like ``MultiStepLR``, stepped after each epoch), optional gradient-norm
+clipping, DDP when started under ``torchrun``, a checkpoint every ``checkpoint_every`` steps and at every
+epoch end, dvclive logs.
 
 Reproducibility: the data order, each sample's augmentation, the global RNGs of each step (Python,
 NumPy, torch: dropout, and sample fetching when ``num_workers=0``) and each validation pass are

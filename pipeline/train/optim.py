@@ -31,7 +31,7 @@ _UNSUPPORTED = ("amsgrad", "maximize", "capturable", "differentiable", "fused")
 
 
 class Optimizer(Protocol):
-    """What :func:`pipeline.train.fit` and the schedules use of an optimizer (``torch.optim``'s fit too)."""
+    """What :func:`pipeline.train.fit` and the schedules use of an optimizer (torch.optim's have it too)."""
 
     param_groups: list[dict[str, Any]]
 
@@ -121,7 +121,8 @@ class Adam:
         for g in self.param_groups:
             for p in g["params"]:
                 index.setdefault(id(p), len(index))
-            groups.append({**{k: v for k, v in g.items() if k != "params"}, "params": [index[id(p)] for p in g["params"]]})
+            hyper = {k: v for k, v in g.items() if k != "params"}
+            groups.append({**hyper, "params": [index[id(p)] for p in g["params"]]})
         return {"state": {index[id(p)]: s for p, s in self.state.items()}, "param_groups": groups}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
@@ -131,11 +132,15 @@ class Adam:
         ):
             raise ValueError("the saved optimizer state has other parameter groups than this optimizer")
         if any(s.get(k) for s in saved for k in _UNSUPPORTED):
-            raise ValueError(f"the saved optimizer state uses an option not supported here ({', '.join(_UNSUPPORTED)})")
-        params = {i: p for s, g in zip(saved, self.param_groups, strict=True) for i, p in zip(s["params"], g["params"], strict=True)}
+            unsupported = ", ".join(_UNSUPPORTED)
+            raise ValueError(f"the saved optimizer state uses an option not supported here: {unsupported}")
+        params: dict[int, torch.Tensor] = {}
+        for s, g in zip(saved, self.param_groups, strict=True):
+            params.update(zip(s["params"], g["params"], strict=True))
         state: dict[torch.Tensor, dict[str, torch.Tensor]] = {}
         for i, entry in state_dict["state"].items():
             p = params[int(i)]
+            # like torch: the moments follow the parameter's dtype and device, the step count stays as saved
             state[p] = {k: v if k == "step" else v.to(dtype=p.dtype, device=p.device) for k, v in entry.items()}
         for s, g in zip(saved, self.param_groups, strict=True):
             g.update({k: v for k, v in s.items() if k != "params"})
@@ -144,7 +149,8 @@ class Adam:
 
 
 def adamw(params: Iterable[torch.Tensor] | Iterable[dict[str, Any]], lr: float = 1e-3,
-          betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8, weight_decay: float = 1e-2) -> Adam:  # fmt: skip
+          betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
+          weight_decay: float = 1e-2) -> Adam:  # fmt: skip
     """AdamW with ``torch.optim.AdamW``'s defaults (weight decay 0.01)."""
     return Adam(params, lr, betas, eps, weight_decay, decoupled_weight_decay=True)
 

@@ -71,7 +71,8 @@ def test_schedules_give_torchs_lrs_bitwise() -> None:
         return min(1.0, (k + 1) / 4) * 0.5 * (1 + math.cos(math.pi * k / 20))
 
     for make, make_ref in (
-        (lambda o: MultiStepSchedule(o, [3, 5, 5, 9], 0.3), lambda o: torch.optim.lr_scheduler.MultiStepLR(o, [3, 5, 5, 9], 0.3)),
+        (lambda o: MultiStepSchedule(o, [3, 5, 5, 9], 0.3),
+         lambda o: torch.optim.lr_scheduler.MultiStepLR(o, [3, 5, 5, 9], 0.3)),
         (lambda o: LambdaSchedule(o, factor), lambda o: torch.optim.lr_scheduler.LambdaLR(o, factor)),
     ):  # fmt: skip
         ours, ref = _net(), _net()
@@ -107,7 +108,8 @@ def test_a_torch_checkpoint_resumes_here_and_ours_resumes_in_torch() -> None:
                 opt = Adam(net.parameters(), lr=5e-3)
                 built[who] = (opt, MultiStepSchedule(opt, [4, 7], 0.5))
         _steps(net, *built[first], 5)
-        opt_state, schedule_state = built[first][0].state_dict(), built[first][1].state_dict()  # type: ignore[attr-defined]
+        opt_state = built[first][0].state_dict()  # type: ignore[attr-defined]
+        schedule_state = built[first][1].state_dict()  # type: ignore[attr-defined]
         built[second][0].load_state_dict(opt_state)  # type: ignore[attr-defined]
         built[second][1].load_state_dict(schedule_state)  # type: ignore[attr-defined]
         _steps(net, *built[second], 5, start=5)
